@@ -11,7 +11,12 @@
 //! L/2, n_w = 1, episode i on the RNG stream (seed, i). A row whose network is not shipped with this
 //! build is listed as such, not run. `--authors DIR` adds rows with the paper authors' own networks
 //! (`llc_dqn.safetensors`, `hlc_dqn.safetensors`), read from DIR at run time.
-//! Writes `table.json`, `table.md` and figures (`radii_2h5t`, `trajectory_1h1t`, SVG + PNG) into `--out`.
+//! Then the large-scale scenario of Fig. 6 (n = 10 herders, m = 100 targets on the unbounded plane,
+//! each herder sensing its 5 nearest targets and its nearest other herder; `--large-episodes`
+//! episodes per policy): the shipped cooperative pair, and P2P with the local driving rule.
+//! Writes `table.json`, `table.md` and figures (SVG + PNG) into `--out`: `radii_2h5t` (Fig. 5),
+//! `trajectory_1h1t` (Fig. 3's inset), and for each large-scale policy `fig6a_<tag>` (initial
+//! positions), `fig6b_<tag>` (final positions) and `fig6c_<tag>` (targets' radii, mean ± std).
 use std::fs;
 use std::path::PathBuf;
 
@@ -45,6 +50,10 @@ struct Args {
     /// Directory with the authors' networks (adds rows that use them).
     #[arg(long)]
     authors: Option<PathBuf>,
+    /// Episodes of the large-scale scenario (n = 10, m = 100, unbounded plane; Fig. 6) per
+    /// policy (0 skips it; `--quick` runs 2).
+    #[arg(long, default_value_t = 10)]
+    large_episodes: u64,
     /// Output directory.
     #[arg(long, default_value = "out/reproduce")]
     out: PathBuf,
@@ -90,6 +99,8 @@ fn main() -> Result<()> {
         scenario: Scenario,
         robust: bool,
         make: Result<Make, String>,
+        /// Large-scale rows: the tag of their Fig. 6 files.
+        fig6: Option<&'static str>,
     }
     let missing = |e: &dyn std::fmt::Display| e.to_string();
     let mut specs: Vec<Spec> = Vec::new();
@@ -120,6 +131,7 @@ fn main() -> Result<()> {
         paper: "100 %, 682 ± 320",
         scenario: Scenario::Driving1h1t,
         robust: false,
+        fig6: None,
         make: drv.clone().map(&first),
     });
     specs.push(Spec {
@@ -127,6 +139,7 @@ fn main() -> Result<()> {
         paper: "92.8 %, 10088 ± 3961",
         scenario: Scenario::Selection1h5t,
         robust: false,
+        fig6: None,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -136,6 +149,7 @@ fn main() -> Result<()> {
         paper: "89.8 %, 10287 ± 4044, CM 0.03",
         scenario: Scenario::Cooperative2h5t,
         robust: false,
+        fig6: None,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -157,6 +171,7 @@ fn main() -> Result<()> {
             paper,
             scenario: Scenario::Cooperative2h5t,
             robust,
+            fig6: None,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -167,6 +182,7 @@ fn main() -> Result<()> {
         paper: "100 %, 2559 ± 941, CM 1.00",
         scenario: Scenario::Cooperative2h5t,
         robust: false,
+        fig6: None,
         make: Ok(Box::new(|_| {
             (
                 Box::new(P2P) as Box<dyn TargetSelector>,
@@ -179,6 +195,7 @@ fn main() -> Result<()> {
         paper: "(P2P row: 100 %, 2559 ± 941, CM 1.00)",
         scenario: Scenario::Cooperative2h5t,
         robust: false,
+        fig6: None,
         make: drv.clone().map(|d| {
             let d = d.clone();
             Box::new(move |_: u64| (Box::new(P2P) as Box<dyn TargetSelector>, net_driver(&d)))
@@ -193,6 +210,7 @@ fn main() -> Result<()> {
             paper: "100 %, 682 ± 320",
             scenario: Scenario::Driving1h1t,
             robust: false,
+            fig6: None,
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
@@ -200,9 +218,41 @@ fn main() -> Result<()> {
             paper: "100 %, 3197 ± 1292, CM 0.94",
             scenario: Scenario::Cooperative2h5t,
             robust: false,
+            fig6: None,
             make: hlc
                 .clone()
                 .and_then(|s| llc.clone().map(|d| with_sel(s, 2, d))),
+        });
+    }
+
+    let large_episodes = if args.quick {
+        args.large_episodes.min(2)
+    } else {
+        args.large_episodes
+    };
+    if large_episodes > 0 {
+        specs.push(Spec {
+            name: "10h100t learned cooperative (n̂ = 2, m̂ = 5)",
+            paper: "example of success (Fig. 6)",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("learned"),
+            make: coop
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
+            name: "10h100t P2P + local driving rule",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("p2p"),
+            make: Ok(Box::new(|_| {
+                (
+                    Box::new(P2P) as Box<dyn TargetSelector>,
+                    Box::new(LocalDrivingRule::default()) as Box<dyn DrivingController>,
+                )
+            })),
         });
     }
 
@@ -228,13 +278,19 @@ fn main() -> Result<()> {
                     cfg.n_hat = 1;
                 }
                 let capture = spec.scenario == Scenario::Cooperative2h5t && !radii_done
-                    || spec.scenario == Scenario::Driving1h1t;
+                    || spec.scenario == Scenario::Driving1h1t
+                    || spec.fig6.is_some();
+                let episodes = if spec.fig6.is_some() {
+                    large_episodes
+                } else {
+                    episodes
+                };
                 let v = ValidationConfig {
                     episodes,
                     seed: args.seed,
                     robust: spec.robust.then_some(0.1),
                     threads: args.threads,
-                    capture_every: capture.then_some(5),
+                    capture_every: capture.then_some(if spec.fig6.is_some() { 20 } else { 5 }),
                     capture_episodes: if capture { 1 } else { 0 },
                 };
                 let bar = ProgressBar::new(episodes);
@@ -245,7 +301,11 @@ fn main() -> Result<()> {
                 let s: ValidationSummary = validate(&cfg, &v, make, || bar.inc(1))?;
                 bar.finish_and_clear();
                 if let Some(t) = s.records.first().and_then(|r| r.trajectory.as_ref()) {
-                    figures(spec.scenario, t, &cfg, &args.out)?;
+                    if let Some(tag) = spec.fig6 {
+                        fig6(tag, t, &cfg, &args.out);
+                    } else {
+                        figures(spec.scenario, t, &cfg, &args.out)?;
+                    }
                     radii_done |= spec.scenario == Scenario::Cooperative2h5t;
                 }
                 let ours = format!(
@@ -273,15 +333,16 @@ fn main() -> Result<()> {
         rows.push(row);
     }
     let mut md = format!(
-        "Validation, {episodes} episodes per row, seed {}, n_w = 1, radius-uniform disc of radius L/2.\n\n| row | paper | ours | wall s |\n|---|---|---|---|\n",
+        "Validation, {episodes} episodes per row (10h100t rows: {large_episodes}), seed {}, n_w = 1, radius-uniform disc of radius L/2 (10h100t: radius 60, N_h 20,000, unbounded plane).\n\n| row | paper | ours | episodes | wall s |\n|---|---|---|---:|---:|\n",
         args.seed
     );
     for r in &rows {
         md += &format!(
-            "| {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} |\n",
             r.row,
             r.paper,
             r.ours.clone().unwrap_or_else(|| r.note.clone()),
+            r.episodes,
             r.wall_s.map_or("-".into(), |w| format!("{w:.1}"))
         );
     }
@@ -360,4 +421,80 @@ fn figures(
         eprintln!("figure not written: {e}");
     }
     Ok(())
+}
+
+/// Fig. 6 for one large-scale episode: (a) initial and (b) final positions with the goal region,
+/// (c) the targets' radii, mean line and ± std band, with ρ_G.
+fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std::path::Path) {
+    let rho = cfg.model.rho_g;
+    let circle: Vec<(f64, f64)> = (0..=100)
+        .map(|k| {
+            let a = k as f64 / 100.0 * std::f64::consts::TAU;
+            (rho * a.cos(), rho * a.sin())
+        })
+        .collect();
+    let (Some(first), Some(last)) = (t.steps.first(), t.steps.last()) else {
+        return;
+    };
+    let frames = [
+        ("a", "initial", 0usize, *first),
+        ("b", "final", t.steps.len() - 1, *last),
+    ];
+    let mut results = Vec::new();
+    for (panel, what, f, k) in frames {
+        let mut fig = Figure::new(
+            format!("10h100t ({tag}), episode 0: {what} positions (step {k})"),
+            "x",
+            "y",
+        );
+        fig.equal_aspect = true;
+        fig.size = (700, 700);
+        let pts = |v: &Vec<[f64; 2]>| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
+        let mut h = Series::line("herders", pts(&t.herders[f]), BLUE);
+        h.dots = true;
+        let mut g = Series::line("targets", pts(&t.targets[f]), MAGENTA);
+        g.dots = true;
+        results.push(
+            fig.with(g)
+                .with(h)
+                .with(Series::line("goal region", circle.clone(), BLACK))
+                .save(out.join(format!("fig6{panel}_{tag}"))),
+        );
+    }
+    let stats: Vec<(f64, f64, f64)> = t
+        .steps
+        .iter()
+        .zip(&t.targets)
+        .map(|(&k, frame)| {
+            let r: Vec<f64> = frame
+                .iter()
+                .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt())
+                .collect();
+            let (m, s) = shepherd_rl::env::validation::mean_std(&r);
+            (k as f64, m, s)
+        })
+        .collect();
+    let mut mean = Series::line(
+        "targets' radius, mean ± std",
+        stats.iter().map(|&(k, m, _)| (k, m)).collect(),
+        MAGENTA,
+    );
+    mean.band = Some(stats.iter().map(|&(k, m, s)| (k, m - s, m + s)).collect());
+    let mut g = Series::line("ρ_G", vec![(0.0, rho), (*last as f64, rho)], BLACK);
+    g.thin = true;
+    results.push(
+        Figure::new(
+            format!("10h100t ({tag}), episode 0: targets' radii"),
+            "Steps",
+            "Targets' radii",
+        )
+        .with(mean)
+        .with(g)
+        .save(out.join(format!("fig6c_{tag}"))),
+    );
+    for r in results {
+        if let Err(e) = r {
+            eprintln!("figure not written: {e}");
+        }
+    }
 }

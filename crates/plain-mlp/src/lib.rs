@@ -281,16 +281,12 @@ impl PlainMlp {
         scratch.a.extend_from_slice(x);
         scratch.a.reserve(self.max_width);
         let last = self.layers.len() - 1;
+        let avx = has_avx();
         for (k, (l, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
             scratch.b.clear();
             scratch.b.extend_from_slice(&l.bias);
             let out = &mut scratch.b[..];
-            for (i, &xi) in scratch.a.iter().enumerate() {
-                let row = &wt[i * l.out_dim..(i + 1) * l.out_dim];
-                for (o, &w) in out.iter_mut().zip(row) {
-                    *o += xi * w;
-                }
-            }
+            affine_accumulate(out, &scratch.a, wt, avx);
             if k != last {
                 self.activation.apply(out);
             }
@@ -429,6 +425,81 @@ impl PlainMlp {
 
 /// Shape and values of one loaded tensor.
 type Tensor = (Vec<usize>, Vec<f32>);
+
+/// `out[o] += Σ_i x[i]·wt[i][o]`, summing over `i` in order for every `o` (so the result does not
+/// depend on the vector width), skipping inputs that are exactly zero (ReLU makes about half of
+/// them so; skipping changes at most the sign of an exact zero, never a comparison).
+///
+/// Outputs are processed in blocks of [`BLOCK`] held in registers across the whole input loop,
+/// so each weight is loaded once and each output once.
+#[inline(always)]
+fn affine_accumulate_portable(out: &mut [f32], x: &[f32], wt: &[f32]) {
+    let n = out.len();
+    let full = n - n % BLOCK;
+    for c0 in (0..full).step_by(BLOCK) {
+        let mut acc = [0.0f32; BLOCK];
+        acc.copy_from_slice(&out[c0..c0 + BLOCK]);
+        for (i, &xi) in x.iter().enumerate() {
+            if xi == 0.0 {
+                continue;
+            }
+            let row = &wt[i * n + c0..i * n + c0 + BLOCK];
+            for (a, &w) in acc.iter_mut().zip(row) {
+                *a += xi * w;
+            }
+        }
+        out[c0..c0 + BLOCK].copy_from_slice(&acc);
+    }
+    if full < n {
+        let tail = &mut out[full..];
+        for (i, &xi) in x.iter().enumerate() {
+            if xi == 0.0 {
+                continue;
+            }
+            let row = &wt[i * n + full..(i + 1) * n];
+            for (o, &w) in tail.iter_mut().zip(row) {
+                *o += xi * w;
+            }
+        }
+    }
+}
+
+/// Outputs per register block (8 AVX registers).
+const BLOCK: usize = 64;
+
+/// The same loop compiled for AVX (8 lanes). No FMA: a separate multiply and add round exactly
+/// as the portable path does, so results are bit-identical with and without AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn affine_accumulate_avx(out: &mut [f32], x: &[f32], wt: &[f32]) {
+    affine_accumulate_portable(out, x, wt)
+}
+
+#[inline]
+fn affine_accumulate(out: &mut [f32], x: &[f32], wt: &[f32], avx: bool) {
+    debug_assert_eq!(wt.len(), x.len() * out.len());
+    #[cfg(target_arch = "x86_64")]
+    if avx {
+        // SAFETY: `avx` is true only when `has_avx()` found the feature on this CPU.
+        return unsafe { affine_accumulate_avx(out, x, wt) };
+    }
+    let _ = avx;
+    affine_accumulate_portable(out, x, wt)
+}
+
+/// Whether this CPU has AVX (checked once; always `false` off x86-64).
+fn has_avx() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::sync::OnceLock;
+        static AVX: OnceLock<bool> = OnceLock::new();
+        *AVX.get_or_init(|| std::arch::is_x86_feature_detected!("avx"))
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 fn le_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
@@ -583,7 +654,44 @@ mod tests {
         assert_eq!(argmax(&[f32::NAN, 0.0, -1.0]), 1);
     }
 
+    /// The in-order sum the kernels must reproduce exactly, zeros included (no skipping).
+    fn in_order(out: &[f32], x: &[f32], wt: &[f32]) -> Vec<f32> {
+        let n = out.len();
+        let mut y = out.to_vec();
+        for (i, &xi) in x.iter().enumerate() {
+            for o in 0..n {
+                y[o] += xi * wt[i * n + o];
+            }
+        }
+        y
+    }
+
     proptest::proptest! {
+        /// AVX and portable kernels (and the zero-skipping) give bit-identical sums, for widths
+        /// that are and are not multiples of the vector width, with ReLU-like zeros in the input.
+        #[test]
+        fn kernels_bit_identical(
+            x in proptest::collection::vec(proptest::prop_oneof![proptest::strategy::Just(0.0f32), -50.0f32..50.0], 1..40),
+            n in 1usize..70,
+            seed in 0u64..1000,
+        ) {
+            let mut s = seed;
+            let mut next = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            };
+            let wt: Vec<f32> = (0..x.len() * n).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..n).map(|_| next()).collect();
+            let want = in_order(&bias, &x, &wt);
+            for avx in [false, true] {
+                let mut out = bias.clone();
+                affine_accumulate(&mut out, &x, &wt, avx && has_avx());
+                let a: Vec<u32> = out.iter().map(|v| (v + 0.0).to_bits()).collect();
+                let b: Vec<u32> = want.iter().map(|v| (v + 0.0).to_bits()).collect();
+                proptest::prop_assert_eq!(a, b);
+            }
+        }
+
         #[test]
         fn forward_equals_naive(seed in 0u64..1000, x in proptest::collection::vec(-50.0f32..50.0, 5)) {
             let mlp = lcg_net(&[5, 16, 8, 3], seed);

@@ -7,7 +7,7 @@ NumPy's default generator (PCG64, not ChaCha8, so trajectories are not comparabl
 only the cost is). Single-threaded BLAS is irrelevant here (no matrix products).
 
     python3 -m venv /tmp/np-venv && /tmp/np-venv/bin/pip install numpy
-    /tmp/np-venv/bin/python crates/shepherd-sim/benches/numpy_step.py --episodes 256 --n 2 --m 5
+    /tmp/np-venv/bin/python benches/numpy_step.py --episodes 256 --n 2 --m 5
 """
 import argparse
 import time

@@ -1,0 +1,76 @@
+//! One greedy forward pass (`argmax_with`, reusable scratch) through the paper's three network
+//! shapes: driving 6-128-64-25, selection 12-512-256-5 (n̂ = 1, m̂ = 5) and cooperative
+//! selection 14-512-256-5 (n̂ = 2, m̂ = 5). Weights are uniform in ±0.5/√fan_in (PyTorch's
+//! default scale), inputs are positions and velocities in the paper's raw units (|x| ≤ 50).
+//!
+//! `cargo bench -p plain-mlp --bench forward`
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use plain_mlp::{Activation, Linear, PlainMlp, Scratch};
+use std::hint::black_box;
+use std::time::Duration;
+
+fn lcg(seed: u64) -> impl FnMut() -> f32 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    }
+}
+
+fn net(shape: &[usize]) -> PlainMlp {
+    let mut next = lcg(7);
+    let layers = shape
+        .windows(2)
+        .map(|w| {
+            let k = 1.0 / (w[0] as f32).sqrt();
+            Linear::new(
+                w[0],
+                w[1],
+                (0..w[0] * w[1]).map(|_| next() * k).collect(),
+                (0..w[1]).map(|_| next() * k).collect(),
+            )
+            .unwrap()
+        })
+        .collect();
+    PlainMlp::new(layers, Activation::Relu).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("argmax");
+    g.warm_up_time(Duration::from_millis(500));
+    g.measurement_time(Duration::from_secs(2));
+    for shape in [
+        &[6, 128, 64, 25][..],
+        &[12, 512, 256, 5],
+        &[14, 512, 256, 5],
+    ] {
+        let mlp = net(shape);
+        let mut next = lcg(11);
+        let inputs: Vec<Vec<f32>> = (0..64)
+            .map(|_| (0..shape[0]).map(|_| next() * 100.0).collect())
+            .collect();
+        let mut scratch = Scratch::default();
+        let name = shape
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("-");
+        let mut i = 0;
+        g.bench_function(BenchmarkId::from_parameter(name), |b| {
+            b.iter(|| {
+                i = (i + 1) % inputs.len();
+                black_box(
+                    mlp.argmax_with(black_box(&inputs[i]), &mut scratch)
+                        .unwrap(),
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
