@@ -13,7 +13,8 @@
 //!   `learned` is the shipped selection network for the scenario (cooperative n̂ = 2 when n ≥ 2),
 //!   `independent` runs the shipped 1h5t network on every herder, `first` always chases the first
 //!   sensed target (the default for 1h1t); a file's n̂ is read from its shape (2(n̂ + m̂) inputs, m̂ outputs).
-//! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--ic radius|area`, `--threads N`.
+//! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--horizon N_h`, `--ic radius|area`,
+//!   `--threads N`.
 //! - `--json PATH`, `--csv PATH`; a progress bar on stderr and a one-line summary on stdout.
 //! - `--require-success X` and `--require-tau MIN,MAX` turn the run into a check (exit code 3 if missed).
 use std::fs;
@@ -62,6 +63,9 @@ struct Args {
     /// Selection window n_w.
     #[arg(long, default_value_t = 1)]
     nw: u64,
+    /// Override the horizon N_h (default: the scenario's).
+    #[arg(long)]
+    horizon: Option<u64>,
     /// Initial positions: radius (r ~ U(0, L/2)) or area (area-uniform disc).
     #[arg(long, default_value = "radius")]
     ic: String,
@@ -142,6 +146,9 @@ fn main() -> Result<()> {
         cfg.m_hat = cfg.m_hat.min(m.max(1));
     }
     cfg.selection_window = args.nw;
+    if let Some(h) = args.horizon {
+        cfg.horizon = h;
+    }
     let law = match args.ic.as_str() {
         "radius" => RadiusLaw::RadiusUniform,
         "area" => RadiusLaw::AreaUniform,

@@ -1,6 +1,6 @@
 //! The target-selection observation (local sensing of `m̂` targets and `n̂ − 1` herders).
 
-use shepherd_sim::sensing::{NearestScratch, nearest_k};
+use shepherd_sim::sensing::{NearestScratch, PointGrid, nearest_k};
 use shepherd_sim::{State, Vec2};
 
 /// Builds one herder's selection observation: the positions of its `m̂` nearest targets **listed
@@ -30,7 +30,12 @@ pub struct SelectionObserver {
     m_hat: usize,
     n_hat: usize,
     scratch: NearestScratch,
+    grid: PointGrid,
 }
+
+/// From this many targets on, [`SelectionObserver::observe_all`] senses through a [`PointGrid`]
+/// (same result, faster for the large-scale scenarios).
+pub const GRID_MIN_TARGETS: usize = 256;
 
 impl SelectionObserver {
     /// `m_hat` targets and `n_hat − 1` other herders are sensed.
@@ -39,6 +44,7 @@ impl SelectionObserver {
             m_hat,
             n_hat,
             scratch: NearestScratch::default(),
+            grid: PointGrid::default(),
         }
     }
 
@@ -71,6 +77,68 @@ impl SelectionObserver {
             &mut self.scratch,
             targets,
         );
+        self.finish(state, j, obs, targets, herders);
+    }
+
+    /// [`observe`](Self::observe) for every herder `j` at once (`obs[j]`, `targets[j]`,
+    /// `herders[j]`), with identical results; with [`GRID_MIN_TARGETS`] targets or more the
+    /// targets are put in a grid once and every herder queries it.
+    ///
+    /// ```
+    /// use shepherd_env::SelectionObserver;
+    /// use shepherd_env::shepherd_sim::{State, Vec2};
+    /// let t: Vec<Vec2> = (0..600).map(|i| Vec2::new((i % 30) as f64, (i / 30) as f64)).collect();
+    /// let s = State::at_rest(vec![Vec2::new(3.3, 4.4), Vec2::new(20.0, 9.0)], t).unwrap();
+    /// let mut o = SelectionObserver::new(5, 2);
+    /// let (mut obs, mut tg, mut hd) = (vec![vec![]; 2], vec![vec![]; 2], vec![vec![]; 2]);
+    /// o.observe_all(&s, &mut obs, &mut tg, &mut hd);
+    /// let (mut o1, mut t1, mut h1) = (Vec::new(), Vec::new(), Vec::new());
+    /// o.observe(&s, 1, &mut o1, &mut t1, &mut h1);
+    /// assert_eq!((&obs[1], &tg[1], &hd[1]), (&o1, &t1, &h1));
+    /// ```
+    pub fn observe_all(
+        &mut self,
+        state: &State,
+        obs: &mut [Vec<f32>],
+        targets: &mut [Vec<usize>],
+        herders: &mut [Vec<usize>],
+    ) {
+        let use_grid = state.targets.len() >= GRID_MIN_TARGETS;
+        if use_grid {
+            self.grid.build(&state.targets);
+        }
+        let n = state
+            .herders
+            .len()
+            .min(obs.len())
+            .min(targets.len())
+            .min(herders.len());
+        for j in 0..n {
+            if use_grid {
+                self.grid.nearest_k(
+                    &state.targets,
+                    state.herders[j],
+                    self.m_hat,
+                    None,
+                    &mut targets[j],
+                );
+                self.finish(state, j, &mut obs[j], &mut targets[j], &mut herders[j]);
+            } else {
+                self.observe(state, j, &mut obs[j], &mut targets[j], &mut herders[j]);
+            }
+        }
+    }
+
+    /// Sorts the sensed targets, senses the herders and writes the observation.
+    fn finish(
+        &mut self,
+        state: &State,
+        j: usize,
+        obs: &mut Vec<f32>,
+        targets: &mut Vec<usize>,
+        herders: &mut Vec<usize>,
+    ) {
+        let h = state.herders[j];
         targets.sort_unstable();
         nearest_k(
             h,

@@ -218,15 +218,12 @@ impl<D: DrivingController> ShepherdingEnv<D> {
 
     /// Recomputes every herder's observation from the current state.
     pub fn refresh_observations(&mut self) {
-        for j in 0..self.cfg.herders {
-            self.observer.observe(
-                &self.state,
-                j,
-                &mut self.obs[j],
-                &mut self.visible_targets[j],
-                &mut self.visible_herders[j],
-            );
-        }
+        self.observer.observe_all(
+            &self.state,
+            &mut self.obs,
+            &mut self.visible_targets,
+            &mut self.visible_herders,
+        );
     }
 
     /// The current observations (one per herder).
