@@ -135,7 +135,7 @@ impl SelectionObserver {
         state: &State,
         j: usize,
         obs: &mut Vec<f32>,
-        targets: &mut Vec<usize>,
+        targets: &mut [usize],
         herders: &mut Vec<usize>,
     ) {
         let h = state.herders[j];
