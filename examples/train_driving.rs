@@ -325,8 +325,7 @@ fn main() -> Result<()> {
         "Episode",
         "Cumulative reward",
     )
-    .with(Series::line(
-        "",
+    .with(Series::raw(
         rewards
             .iter()
             .enumerate()

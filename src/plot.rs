@@ -46,6 +46,15 @@ pub struct Series {
 }
 
 impl Series {
+    /// A raw, unlabelled series drawn 1 px wide (wide strokes through thousands of zig-zags
+    /// overshoot the frame at their joins in PNGs).
+    pub fn raw(points: Vec<(f64, f64)>, color: (u8, u8, u8)) -> Self {
+        Series {
+            thin: true,
+            ..Series::line("", points, color)
+        }
+    }
+
     /// A solid line.
     pub fn line(label: impl Into<String>, points: Vec<(f64, f64)>, color: (u8, u8, u8)) -> Self {
         Series {
@@ -184,7 +193,7 @@ impl Figure {
             .caption(&self.title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
-            .y_label_area_size(60)
+            .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| err(path, e))?;
         chart

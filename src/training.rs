@@ -407,7 +407,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     );
     files.extend(
         Figure::new(&title, "Episode", "Cumulative reward")
-            .with(Series::line("", pts(&rewards), (180, 200, 230)))
+            .with(Series::raw(pts(&rewards), (180, 200, 230)))
             .with(Series::line(
                 "moving average (100)",
                 pts(&moving_average(&rewards, 100)),
@@ -418,7 +418,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     if !cms.is_empty() {
         files.extend(
             Figure::new(&title, "Episode", "Cooperative metric CM")
-                .with(Series::line("", pts(&cms), (240, 200, 180)))
+                .with(Series::raw(pts(&cms), (240, 200, 180)))
                 .with(Series::line(
                     "moving average (100)",
                     pts(&moving_average(&cms, 100)),
