@@ -293,7 +293,13 @@ fn main() -> Result<()> {
                 || {},
             )?;
             evals.push((ep + 1, s.success_rate, s.settling_time_mean));
-            let better = BestNetwork::consider(&mut best, ep + 1, &s, &mlp)?;
+            let better = BestNetwork::consider(
+                &mut best,
+                ep + 1,
+                &s,
+                &mlp,
+                Some(&args.out.join("driving-best-so-far.safetensors")),
+            )?;
             bar.suspend(|| {
                 eprintln!(
                     "eval after {} episodes: success {:.2}, tau* {:.0}{}",

@@ -131,11 +131,14 @@ pub struct BestNetwork {
 
 impl BestNetwork {
     /// Keeps `mlp` in `best` if its evaluation `s` beats the current one; returns whether it did.
+    /// When it does and `save_to` is given, the weights are also written there at once
+    /// (atomically), so a run stopped early still leaves its best network on disk.
     pub fn consider(
         best: &mut Option<BestNetwork>,
         episode: u64,
         s: &crate::env::ValidationSummary,
         mlp: &PlainMlp,
+        save_to: Option<&Path>,
     ) -> anyhow::Result<bool> {
         let tau = if s.settling_time_mean.is_nan() {
             f64::INFINITY
@@ -156,6 +159,11 @@ impl BestNetwork {
                 settling_time: tau,
                 weights: mlp.to_safetensors_bytes(&names)?,
             });
+            if let (Some(path), Some(b)) = (save_to, best.as_ref()) {
+                let tmp = path.with_extension("safetensors.tmp");
+                fs::write(&tmp, &b.weights)?;
+                fs::rename(&tmp, path)?;
+            }
         }
         Ok(better)
     }
@@ -376,7 +384,17 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             };
             let s = validate(&eval_cfg, &v, |_| (selector.clone(), driver.clone()), || {})?;
             evals.push((ep + 1, s.success_rate, s.settling_time_mean, s.cm));
-            let better = BestNetwork::consider(&mut best, ep + 1, &s, &mlp)?;
+            let better = BestNetwork::consider(
+                &mut best,
+                ep + 1,
+                &s,
+                &mlp,
+                Some(
+                    &args
+                        .out
+                        .join(format!("{}-best-so-far.safetensors", args.name)),
+                ),
+            )?;
             bar.suspend(|| {
                 eprintln!(
                     "eval after {} episodes: success {:.2}, tau* {:.0}, CM {}{}",
