@@ -214,6 +214,16 @@ fn main() -> Result<()> {
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
+            name: "2h5t authors' selection network + our driving network",
+            paper: "(authors' pair: 100 %, 3197 ± 1292, CM 0.94)",
+            scenario: Scenario::Cooperative2h5t,
+            robust: false,
+            fig6: None,
+            make: hlc
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
             name: "2h5t authors' pair",
             paper: "100 %, 3197 ± 1292, CM 0.94",
             scenario: Scenario::Cooperative2h5t,
