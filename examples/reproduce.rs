@@ -374,12 +374,7 @@ fn figures(
     let rho = cfg.model.rho_g;
     let norm = |p: [f64; 2]| (p[0] * p[0] + p[1] * p[1]).sqrt();
     let last = *t.steps.last().unwrap_or(&0) as f64;
-    let circle: Vec<(f64, f64)> = (0..=100)
-        .map(|k| {
-            let a = k as f64 / 100.0 * std::f64::consts::TAU;
-            (rho * a.cos(), rho * a.sin())
-        })
-        .collect();
+    let circle = goal_circle(rho);
     let result = if scenario == Scenario::Driving1h1t {
         let mut fig = Figure::new("1h1t validation episode 0: trajectories", "x", "y");
         fig.equal_aspect = true;
@@ -437,12 +432,7 @@ fn figures(
 /// (c) the targets' radii, mean line and ± std band, with ρ_G.
 fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std::path::Path) {
     let rho = cfg.model.rho_g;
-    let circle: Vec<(f64, f64)> = (0..=100)
-        .map(|k| {
-            let a = k as f64 / 100.0 * std::f64::consts::TAU;
-            (rho * a.cos(), rho * a.sin())
-        })
-        .collect();
+    let circle = goal_circle(rho);
     let (Some(first), Some(last)) = (t.steps.first(), t.steps.last()) else {
         return;
     };
@@ -507,4 +497,14 @@ fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std:
             eprintln!("figure not written: {e}");
         }
     }
+}
+
+/// The goal region's boundary, 101 points.
+fn goal_circle(rho: f64) -> Vec<(f64, f64)> {
+    (0..=100)
+        .map(|k| {
+            let a = k as f64 / 100.0 * std::f64::consts::TAU;
+            (rho * a.cos(), rho * a.sin())
+        })
+        .collect()
 }

@@ -160,9 +160,7 @@ impl BestNetwork {
                 weights: mlp.to_safetensors_bytes(&names)?,
             });
             if let (Some(path), Some(b)) = (save_to, best.as_ref()) {
-                let tmp = path.with_extension("safetensors.tmp");
-                fs::write(&tmp, &b.weights)?;
-                fs::rename(&tmp, path)?;
+                crate::dqn::checkpoint::write_atomic(path, &b.weights)?;
             }
         }
         Ok(better)

@@ -96,7 +96,7 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DqnError + '_ {
 }
 
 /// Writes `bytes` to `path` atomically (temporary file in the same directory, fsync, rename).
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DqnError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DqnError> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),

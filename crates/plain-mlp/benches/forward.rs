@@ -6,7 +6,7 @@
 //! `cargo bench -p plain-mlp --bench forward`
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use plain_mlp::{Activation, Linear, PlainMlp, Scratch};
+use plain_mlp::{PlainMlp, Scratch};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -20,24 +20,6 @@ fn lcg(seed: u64) -> impl FnMut() -> f32 {
     }
 }
 
-fn net(shape: &[usize]) -> PlainMlp {
-    let mut next = lcg(7);
-    let layers = shape
-        .windows(2)
-        .map(|w| {
-            let k = 1.0 / (w[0] as f32).sqrt();
-            Linear::new(
-                w[0],
-                w[1],
-                (0..w[0] * w[1]).map(|_| next() * k).collect(),
-                (0..w[1]).map(|_| next() * k).collect(),
-            )
-            .unwrap()
-        })
-        .collect();
-    PlainMlp::new(layers, Activation::Relu).unwrap()
-}
-
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("argmax");
     g.warm_up_time(Duration::from_millis(500));
@@ -47,7 +29,7 @@ fn bench(c: &mut Criterion) {
         &[12, 512, 256, 5],
         &[14, 512, 256, 5],
     ] {
-        let mlp = net(shape);
+        let mlp = PlainMlp::seeded_uniform(shape, 7).unwrap();
         let mut next = lcg(11);
         let inputs: Vec<Vec<f32>> = (0..64)
             .map(|_| (0..shape[0]).map(|_| next() * 100.0).collect())

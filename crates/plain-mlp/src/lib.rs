@@ -238,6 +238,37 @@ impl PlainMlp {
         })
     }
 
+    /// A ReLU network of `shape` (`[in, hidden.., out]`) with deterministic pseudo-random weights
+    /// and biases, uniform in `±0.5/√fan_in` (PyTorch's default scale), from `seed`: for benchmarks
+    /// and tests whose cost depends on the shape, not on trained values. Not a training initialiser.
+    ///
+    /// ```
+    /// let a = plain_mlp::PlainMlp::seeded_uniform(&[6, 128, 64, 25], 7).unwrap();
+    /// assert_eq!(a.shape(), vec![6, 128, 64, 25]);
+    /// assert_eq!(a, plain_mlp::PlainMlp::seeded_uniform(&[6, 128, 64, 25], 7).unwrap());
+    /// ```
+    pub fn seeded_uniform(shape: &[usize], seed: u64) -> Result<Self, MlpError> {
+        if shape.len() < 2 {
+            return Err(MlpError::Invalid(format!(
+                "a shape needs an input and an output size, got {shape:?}"
+            )));
+        }
+        let mut next = lcg_uniform(seed);
+        let layers = shape
+            .windows(2)
+            .map(|w| {
+                let k = 1.0 / (w[0].max(1) as f32).sqrt();
+                Linear::new(
+                    w[0],
+                    w[1],
+                    (0..w[0] * w[1]).map(|_| next() * k).collect(),
+                    (0..w[1]).map(|_| next() * k).collect(),
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        PlainMlp::new(layers, Activation::Relu)
+    }
+
     /// The layers, in order.
     pub fn layers(&self) -> &[Linear] {
         &self.layers
@@ -501,6 +532,18 @@ fn has_avx() -> bool {
     }
 }
 
+/// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): deterministic weights for
+/// [`PlainMlp::seeded_uniform`] and the tests.
+fn lcg_uniform(seed: u64) -> impl FnMut() -> f32 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    }
+}
+
 fn le_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -571,13 +614,7 @@ mod tests {
     }
 
     fn lcg_net(shape: &[usize], seed: u64) -> PlainMlp {
-        let mut s = seed;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-        };
+        let mut next = lcg_uniform(seed);
         let layers = shape
             .windows(2)
             .map(|w| {
@@ -675,11 +712,7 @@ mod tests {
             n in 1usize..70,
             seed in 0u64..1000,
         ) {
-            let mut s = seed;
-            let mut next = || {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-            };
+            let mut next = lcg_uniform(seed);
             let wt: Vec<f32> = (0..x.len() * n).map(|_| next()).collect();
             let bias: Vec<f32> = (0..n).map(|_| next()).collect();
             let want = in_order(&bias, &x, &wt);

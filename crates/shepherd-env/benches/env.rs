@@ -11,7 +11,7 @@
 //! `cargo bench -p shepherd-env --bench env`
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use shepherd_env::plain_mlp::{Activation, Linear, PlainMlp};
+use shepherd_env::plain_mlp::PlainMlp;
 use shepherd_env::{
     DrivingConfig, DrivingEnv, FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig,
     validate,
@@ -20,27 +20,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 fn net(shape: &[usize], seed: u64) -> PlainMlp {
-    let mut s = seed;
-    let mut next = move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-    };
-    let layers = shape
-        .windows(2)
-        .map(|w| {
-            let k = 1.0 / (w[0] as f32).sqrt();
-            Linear::new(
-                w[0],
-                w[1],
-                (0..w[0] * w[1]).map(|_| next() * k).collect(),
-                (0..w[1]).map(|_| next() * k).collect(),
-            )
-            .unwrap()
-        })
-        .collect();
-    PlainMlp::new(layers, Activation::Relu).unwrap()
+    PlainMlp::seeded_uniform(shape, seed).unwrap()
 }
 
 fn driving(c: &mut Criterion) {

@@ -7,6 +7,25 @@ use crate::state::State;
 /// Largest `k` served by the streaming pass of [`nearest_k`].
 const STREAM_K: usize = 16;
 
+/// The order of [`nearest_k`]: squared distance by `total_cmp`, then index.
+fn by_distance_then_index(a: &(f64, usize), b: &(f64, usize)) -> std::cmp::Ordering {
+    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+}
+
+/// Offers candidate `e` to `best`, the (at most `k ≥ 1`) best so far in ascending order.
+#[inline]
+fn keep_best(best: &mut Vec<(f64, usize)>, k: usize, e: (f64, usize)) {
+    use std::cmp::Ordering::Less;
+    if best.len() == k {
+        if by_distance_then_index(&e, &best[k - 1]) != Less {
+            return;
+        }
+        best.pop();
+    }
+    let at = best.partition_point(|q| by_distance_then_index(q, &e) == Less);
+    best.insert(at, e);
+}
+
 /// Reusable buffer for [`nearest_k`].
 #[derive(Debug, Clone, Default)]
 pub struct NearestScratch {
@@ -40,26 +59,14 @@ pub fn nearest_k(
     out.clear();
     let c = &mut scratch.cand;
     c.clear();
-    let cmp = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
     if k <= STREAM_K {
         if k == 0 {
             return;
         }
         for (i, p) in points.iter().enumerate() {
-            if Some(i) == exclude {
-                continue;
+            if Some(i) != exclude {
+                keep_best(c, k, ((p - from).norm_squared(), i));
             }
-            let d = (p - from).norm_squared();
-            // Indices arrive in increasing order, so on equal distance the one already kept
-            // (lower index) stays ahead: "less than the worst kept" is `d < worst` in total order.
-            if c.len() == k {
-                if d.total_cmp(&c[k - 1].0) != std::cmp::Ordering::Less {
-                    continue;
-                }
-                c.pop();
-            }
-            let at = c.partition_point(|e| cmp(e, &(d, i)) == std::cmp::Ordering::Less);
-            c.insert(at, (d, i));
         }
         out.extend(c.iter().map(|&(_, i)| i));
         return;
@@ -76,9 +83,9 @@ pub fn nearest_k(
         return;
     }
     if k < c.len() {
-        c.select_nth_unstable_by(k - 1, cmp);
+        c.select_nth_unstable_by(k - 1, by_distance_then_index);
     }
-    c[..k].sort_unstable_by(cmp);
+    c[..k].sort_unstable_by(by_distance_then_index);
     out.extend(c[..k].iter().map(|&(_, i)| i));
 }
 
@@ -159,6 +166,9 @@ pub struct PointGrid {
     items: Vec<usize>,
     /// Number of points the grid was built for; `None` if a coordinate was not finite.
     built_for: Option<usize>,
+    /// Build scratch: each point's cell, and the next free slot of each cell.
+    cell_of_point: Vec<usize>,
+    fill: Vec<usize>,
     cand: Vec<(f64, usize)>,
     scratch: NearestScratch,
 }
@@ -199,8 +209,10 @@ impl PointGrid {
         let cells = (self.nx * self.ny) as usize;
         self.start.clear();
         self.start.resize(cells + 1, 0);
+        self.cell_of_point.clear();
         for p in points {
             let c = self.cell_of(*p);
+            self.cell_of_point.push(c);
             self.start[c + 1] += 1;
         }
         for c in 0..cells {
@@ -209,11 +221,11 @@ impl PointGrid {
         self.items.clear();
         self.items.resize(points.len(), 0);
         // Fill in index order, so each cell lists its points by increasing index.
-        let mut fill = self.start[..cells].to_vec();
-        for (i, p) in points.iter().enumerate() {
-            let c = self.cell_of(*p);
-            self.items[fill[c]] = i;
-            fill[c] += 1;
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.start[..cells]);
+        for (i, &c) in self.cell_of_point.iter().enumerate() {
+            self.items[self.fill[c]] = i;
+            self.fill[c] += 1;
         }
         self.built_for = Some(points.len());
     }
@@ -256,7 +268,6 @@ impl PointGrid {
             self.cand = c;
             return;
         }
-        let cmp = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
         let (cx, cy) = self.coords(from);
         let (cx, cy) = (cx.clamp(-1, self.nx), cy.clamp(-1, self.ny));
         let mut r: i64 = 0;
@@ -266,18 +277,9 @@ impl PointGrid {
             let mut visit = |x: i64, y: i64| {
                 let cidx = (y * self.nx + x) as usize;
                 for &i in &self.items[self.start[cidx]..self.start[cidx + 1]] {
-                    if Some(i) == exclude {
-                        continue;
+                    if Some(i) != exclude {
+                        keep_best(&mut c, k, ((points[i] - from).norm_squared(), i));
                     }
-                    let e = ((points[i] - from).norm_squared(), i);
-                    if c.len() == k {
-                        if cmp(&e, &c[k - 1]) != std::cmp::Ordering::Less {
-                            continue;
-                        }
-                        c.pop();
-                    }
-                    let at = c.partition_point(|q| cmp(q, &e) == std::cmp::Ordering::Less);
-                    c.insert(at, e);
                 }
             };
             let inside_x = |x: i64| (0..self.nx).contains(&x);
