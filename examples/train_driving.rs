@@ -14,7 +14,12 @@
 //!
 //! Every `--eval-every` episodes the greedy network is evaluated on the validation protocol (on a
 //! seed stream apart from the validation seeds) and the best one is kept: DQN's last network is
-//! often not its best.
+//! often not its best. With `--eval-p2p-episodes N` it is also evaluated as the driver of P2P on
+//! 2h5t, and the mean of the two success rates decides.
+//!
+//! Beyond the paper: `--init FILE` fine-tunes an existing network, and `--ic-half-widths 50,100`
+//! cycles the initial-condition square's size (every four episodes), so the network also sees
+//! the far-away states that multi-target episodes reach; pair it with a longer `--horizon`.
 //! Writes into `--out`: `driving.safetensors` (the result), `driving-last.*` (a dqn-core checkpoint
 //! of the final agent), `run.json` (provenance, config, summary), `episodes.csv` (one row per episode),
 //! and `learning_curve.svg/.png` (cumulative reward per episode, moving average of 100).
@@ -34,6 +39,7 @@ use shepherd_rl::env::{
     protocol::driving_training_ics, validate,
 };
 use shepherd_rl::plot::{BLUE, Figure, Series, moving_average};
+use shepherd_rl::policy::SelectorKind;
 use shepherd_rl::provenance::Provenance;
 use shepherd_rl::training::{BestNetwork, Selection, write_result};
 
@@ -106,6 +112,16 @@ struct Args {
     /// (the target moves at most 1 unit/s), so no episode sequence could meet the early stop.
     #[arg(long, default_value_t = 50.0)]
     ic_half_width: f64,
+    /// Several half-widths, cycled every four episodes (one quadrant cycle each), e.g. `50,100`:
+    /// training on a wider domain teaches the network the far-away states that multi-target
+    /// episodes reach (a target pushed out to |T| ≈ 100 by the other herder). Overrides
+    /// `--ic-half-width`.
+    #[arg(long, value_delimiter = ',')]
+    ic_half_widths: Option<Vec<f64>>,
+    /// Start from these weights (a 6-…-25 safetensors, ours or the authors' naming) instead of a
+    /// random initialisation: fine-tuning.
+    #[arg(long)]
+    init: Option<PathBuf>,
     /// Early stop: consecutive successes required in each quadrant (0 disables early stopping).
     #[arg(long, default_value_t = 10)]
     per_quadrant: u64,
@@ -123,6 +139,11 @@ struct Args {
     /// Seed of the evaluation episodes (kept apart from validation seeds 0–99 by default).
     #[arg(long, default_value_t = 1_000_000)]
     eval_seed: u64,
+    /// Also evaluate the greedy network as the driver of P2P on 2h5t (n_w = 1, N_h 10,000) for
+    /// this many episodes, and keep the network with the best mean of the two success rates
+    /// (0: the 1h1t evaluation alone decides).
+    #[arg(long, default_value_t = 0)]
+    eval_p2p_episodes: u64,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     torch_threads: i32,
@@ -187,6 +208,18 @@ fn main() -> Result<()> {
         ..DqnConfig::default()
     };
     let mut agent = DqnAgent::new(DrivingEnv::OBS_LEN, DrivingEnv::N_ACTIONS, config.clone())?;
+    if let Some(p) = &args.init {
+        agent
+            .load_weights(p)
+            .with_context(|| format!("loading --init {}", p.display()))?;
+    }
+    let half_widths = args
+        .ic_half_widths
+        .clone()
+        .unwrap_or_else(|| vec![args.ic_half_width]);
+    if half_widths.is_empty() || half_widths.iter().any(|w| !w.is_finite() || *w <= 0.0) {
+        anyhow::bail!("--ic-half-widths must be finite and > 0, got {half_widths:?}");
+    }
 
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(
@@ -211,7 +244,8 @@ fn main() -> Result<()> {
         {
             break;
         }
-        let (herder_ic, target_ic, q) = driving_training_ics(ep, args.ic_half_width);
+        let (herder_ic, target_ic, q) =
+            driving_training_ics(ep, half_widths[(ep / 4) as usize % half_widths.len()]);
         let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), &herder_ic, &target_ic)?;
         let step = loop {
             let a = agent.act(&obs)?;
@@ -292,20 +326,43 @@ fn main() -> Result<()> {
                 },
                 || {},
             )?;
-            evals.push((ep + 1, s.success_rate, s.settling_time_mean));
+            let p2p = if args.eval_p2p_episodes > 0 {
+                let v = ValidationConfig {
+                    episodes: args.eval_p2p_episodes,
+                    ..v
+                };
+                let s = validate(
+                    &Scenario::Cooperative2h5t.config(),
+                    &v,
+                    |_| {
+                        (
+                            SelectorKind::P2P.build(0),
+                            MlpDriver::new(mlp.clone(), v_max_h).expect("6-25 network"),
+                        )
+                    },
+                    || {},
+                )?;
+                Some(s.success_rate)
+            } else {
+                None
+            };
+            evals.push((ep + 1, s.success_rate, s.settling_time_mean, p2p));
+            let score = p2p.map_or(s.success_rate, |p| 0.5 * (s.success_rate + p));
             let better = BestNetwork::consider(
                 &mut best,
                 ep + 1,
-                &s,
+                score,
+                s.settling_time_mean,
                 &mlp,
                 Some(&args.out.join("driving-best-so-far.safetensors")),
             )?;
             bar.suspend(|| {
                 eprintln!(
-                    "eval after {} episodes: success {:.2}, tau* {:.0}{}",
+                    "eval after {} episodes: success {:.3}, tau* {:.0}{}{}",
                     ep + 1,
                     s.success_rate,
                     s.settling_time_mean,
+                    p2p.map_or(String::new(), |p| format!(", P2P 2h5t success {p:.3}")),
                     if better { "  (best so far)" } else { "" }
                 )
             });
@@ -366,7 +423,7 @@ fn main() -> Result<()> {
         weights: String,
         #[serde(flatten)]
         selection: Selection,
-        evaluations: &'a [(u64, f64, f64)],
+        evaluations: &'a [(u64, f64, f64, Option<f64>)],
     }
     let run = Run {
         what: "driving controller (n = 1, m = 1), trained by examples/train_driving.rs",

@@ -15,7 +15,7 @@
 //!   sensed target (the default for 1h1t); a file's n̂ is read from its shape (2(n̂ + m̂) inputs, m̂ outputs).
 //! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--horizon N_h`, `--ic radius|area`,
 //!   `--threads N`.
-//! - `--json PATH`, `--csv PATH`; a progress bar on stderr and a one-line summary on stdout.
+//! - `--json PATH`, `--csv PATH`, `--failures PATH` (the failed episodes' trajectories); a progress bar on stderr and a one-line summary on stdout.
 //! - `--require-success X` and `--require-tau MIN,MAX` turn the run into a check (exit code 3 if missed).
 use std::fs;
 use std::path::PathBuf;
@@ -78,6 +78,9 @@ struct Args {
     /// Write one row per episode as CSV here.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Write the failed episodes' trajectories (every 100 steps, and the last state) as JSON here.
+    #[arg(long)]
+    failures: Option<PathBuf>,
     /// Fail (exit 3) if the success rate is below this.
     #[arg(long)]
     require_success: Option<f64>,
@@ -221,7 +224,12 @@ fn main() -> Result<()> {
         seed: args.seed,
         robust: args.robust.then_some(0.1),
         threads: args.threads,
-        ..ValidationConfig::default()
+        capture_every: args.failures.is_some().then_some(100),
+        capture_episodes: if args.failures.is_some() {
+            args.episodes
+        } else {
+            0
+        },
     };
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(
@@ -298,6 +306,11 @@ fn main() -> Result<()> {
             );
         }
         fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &args.failures {
+        let failures: Vec<_> = summary.records.iter().filter(|r| !r.success).collect();
+        fs::write(p, serde_json::to_string(&failures)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     let mut failed = Vec::new();
     if let Some(min) = args.require_success

@@ -88,6 +88,11 @@ pub struct SelectionArgs {
     /// Hidden layer sizes.
     #[arg(long, value_delimiter = ',', default_value = "512,256")]
     pub hidden: Vec<usize>,
+    /// Radii of the initial-condition disc, cycled per episode (default: the validation disc,
+    /// L/2 = 50). E.g. `50,100`: every other episode starts spread over twice the radius, so the
+    /// network also learns the states where a target has been pushed far from the goal.
+    #[arg(long, value_delimiter = ',')]
+    pub ic_radii: Option<Vec<f64>>,
     /// The driving network (safetensors, authors' conventions); default: the shipped one.
     #[arg(long)]
     pub driver: Option<PathBuf>,
@@ -130,24 +135,26 @@ pub struct BestNetwork {
 }
 
 impl BestNetwork {
-    /// Keeps `mlp` in `best` if its evaluation `s` beats the current one; returns whether it did.
+    /// Keeps `mlp` in `best` if its evaluation (success rate, then mean τ*, NaN = none) beats
+    /// the current one; returns whether it did.
     /// When it does and `save_to` is given, the weights are also written there at once
     /// (atomically), so a run stopped early still leaves its best network on disk.
     pub fn consider(
         best: &mut Option<BestNetwork>,
         episode: u64,
-        s: &crate::env::ValidationSummary,
+        success_rate: f64,
+        settling_time: f64,
         mlp: &PlainMlp,
         save_to: Option<&Path>,
     ) -> anyhow::Result<bool> {
-        let tau = if s.settling_time_mean.is_nan() {
+        let tau = if settling_time.is_nan() {
             f64::INFINITY
         } else {
-            s.settling_time_mean
+            settling_time
         };
         let better = best.as_ref().is_none_or(|b| {
-            s.success_rate > b.success_rate
-                || (s.success_rate == b.success_rate && tau < b.settling_time)
+            success_rate > b.success_rate
+                || (success_rate == b.success_rate && tau < b.settling_time)
         });
         if better {
             let names: Vec<String> = (0..mlp.layers().len())
@@ -155,7 +162,7 @@ impl BestNetwork {
                 .collect();
             *best = Some(BestNetwork {
                 episode,
-                success_rate: s.success_rate,
+                success_rate,
                 settling_time: tau,
                 weights: mlp.to_safetensors_bytes(&names)?,
             });
@@ -264,7 +271,27 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     driver: D,
     provenance: Provenance,
 ) -> anyhow::Result<SelectionRun> {
-    let mut env = ShepherdingEnv::new(cfg, driver.clone())?;
+    let radii = args.ic_radii.clone().unwrap_or_default();
+    if radii.iter().any(|r| !r.is_finite() || *r <= 0.0) {
+        anyhow::bail!("--ic-radii must be finite and > 0, got {radii:?}");
+    }
+    // One environment per initial-condition radius (just `cfg`'s when none is given).
+    let mut envs = if radii.is_empty() {
+        vec![ShepherdingEnv::new(cfg, driver.clone())?]
+    } else {
+        radii
+            .iter()
+            .map(|&radius| {
+                let mut c = cfg;
+                for ic in [&mut c.herder_ic, &mut c.target_ic] {
+                    if let crate::sim::InitialCondition::Disc { radius: r, .. } = ic {
+                        *r = radius;
+                    }
+                }
+                ShepherdingEnv::new(c, driver.clone())
+            })
+            .collect::<Result<Vec<_>, _>>()?
+    };
     let obs_dim = cfg.observation_len();
     let reward_scale = args.reward_scale.unwrap_or(1.0 / args.nw as f64);
     let config = DqnConfig {
@@ -320,6 +347,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         {
             break;
         }
+        let n_envs = envs.len();
+        let env = &mut envs[ep as usize % n_envs];
         let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), None)?;
         let last = loop {
             for (a, o) in actions.iter_mut().zip(&obs) {
@@ -385,7 +414,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             let better = BestNetwork::consider(
                 &mut best,
                 ep + 1,
-                &s,
+                s.success_rate,
+                s.settling_time_mean,
                 &mlp,
                 Some(
                     &args
