@@ -93,6 +93,10 @@ pub struct SelectionArgs {
     /// network also learns the states where a target has been pushed far from the goal.
     #[arg(long, value_delimiter = ',')]
     pub ic_radii: Option<Vec<f64>>,
+    /// Start from these weights (a selection network of the same shape) instead of a random
+    /// initialisation: fine-tuning, e.g. at a smaller `--nw`.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
     /// The driving network (safetensors, authors' conventions); default: the shipped one.
     #[arg(long)]
     pub driver: Option<PathBuf>,
@@ -321,6 +325,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         ..DqnConfig::default()
     };
     let mut agent = DqnAgent::new(obs_dim, cfg.m_hat, config.clone())?;
+    if let Some(p) = &args.init {
+        use anyhow::Context;
+        agent
+            .load_weights(p)
+            .with_context(|| format!("loading --init {}", p.display()))?;
+    }
     let bar = indicatif::ProgressBar::new(args.episodes);
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} ep ({eta} left)  {msg}",
