@@ -453,7 +453,7 @@ fn main() -> Result<()> {
         &args.out,
         "driving",
         &best,
-        &ckpt.with_extension("safetensors"),
+        &fs::read(ckpt.with_extension("safetensors"))?,
         &json,
         args.ship_to.as_deref(),
     )?;

@@ -93,6 +93,11 @@ pub struct SelectionArgs {
     /// network also learns the states where a target has been pushed far from the goal.
     #[arg(long, value_delimiter = ',')]
     pub ic_radii: Option<Vec<f64>>,
+    /// Multiply every observation by this before the network sees it (e.g. 0.02 = 1/(L/2):
+    /// positions O(1) instead of O(50)); the exported network has it folded into its first layer,
+    /// so it takes raw positions like the paper's (1 = raw inputs, the paper's).
+    #[arg(long, default_value_t = 1.0)]
+    pub obs_scale: f32,
     /// Start from these weights (a selection network of the same shape) instead of a random
     /// initialisation: fine-tuning, e.g. at a smaller `--nw`.
     #[arg(long)]
@@ -161,14 +166,11 @@ impl BestNetwork {
                 || (success_rate == b.success_rate && tau < b.settling_time)
         });
         if better {
-            let names: Vec<String> = (0..mlp.layers().len())
-                .map(|i| format!("net.{}", 2 * i))
-                .collect();
             *best = Some(BestNetwork {
                 episode,
                 success_rate,
                 settling_time: tau,
-                weights: mlp.to_safetensors_bytes(&names)?,
+                weights: safetensors_bytes(mlp)?,
             });
             if let (Some(path), Some(b)) = (save_to, best.as_ref()) {
                 crate::dqn::checkpoint::write_atomic(path, &b.weights)?;
@@ -176,6 +178,14 @@ impl BestNetwork {
         }
         Ok(better)
     }
+}
+
+/// `mlp` as safetensors with dqn-core's tensor names (`net.0`, `net.2`, …).
+pub fn safetensors_bytes(mlp: &PlainMlp) -> anyhow::Result<Vec<u8>> {
+    let names: Vec<String> = (0..mlp.layers().len())
+        .map(|i| format!("net.{}", 2 * i))
+        .collect();
+    Ok(mlp.to_safetensors_bytes(&names)?)
 }
 
 /// How the shipped network of a run was chosen; flattened into the run's JSON sidecar.
@@ -207,24 +217,22 @@ impl Selection {
     }
 }
 
-/// Writes a run's result: the selected network (`best`'s weights, else the final checkpoint's
-/// weights `last_weights`) as `<out>/<name>.safetensors`, the sidecar `json` as `<out>/run.json`,
+/// Writes a run's result: the selected network (`best`'s weights, else the last network's
+/// safetensors bytes `last_weights`) as `<out>/<name>.safetensors`, the sidecar `json` as `<out>/run.json`,
 /// and with `ship_to` both again as `<dir>/<name>.safetensors` + `<dir>/<name>.json`.
 /// Returns the path of the result weights.
 pub fn write_result(
     out: &Path,
     name: &str,
     best: &Option<BestNetwork>,
-    last_weights: &Path,
+    last_weights: &[u8],
     json: &str,
     ship_to: Option<&Path>,
 ) -> anyhow::Result<PathBuf> {
     let result = out.join(format!("{name}.safetensors"));
     match best {
         Some(b) => fs::write(&result, &b.weights)?,
-        None => {
-            fs::copy(last_weights, &result)?;
-        }
+        None => fs::write(&result, last_weights)?,
     }
     fs::write(out.join("run.json"), json)?;
     if let Some(dir) = ship_to {
@@ -327,10 +335,22 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     let mut agent = DqnAgent::new(obs_dim, cfg.m_hat, config.clone())?;
     if let Some(p) = &args.init {
         use anyhow::Context;
-        agent
-            .load_weights(p)
+        // The file takes raw positions; the agent sees them times obs_scale.
+        let raw = PlainMlp::from_safetensors_file(p)
             .with_context(|| format!("loading --init {}", p.display()))?;
+        agent.load_weights_from_bytes(&safetensors_bytes(
+            &raw.with_input_scale(1.0 / args.obs_scale)?,
+        )?)?;
     }
+    let scale = args.obs_scale;
+    if !scale.is_finite() || scale <= 0.0 {
+        anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");
+    }
+    let scaled = |o: &[f32]| -> Vec<f32> { o.iter().map(|x| x * scale).collect() };
+    // The exported network takes raw positions.
+    let export = |agent: &DqnAgent| -> anyhow::Result<PlainMlp> {
+        Ok(agent.to_plain_mlp()?.with_input_scale(scale)?)
+    };
     let bar = indicatif::ProgressBar::new(args.episodes);
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} ep ({eta} left)  {msg}",
@@ -362,15 +382,15 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), None)?;
         let last = loop {
             for (a, o) in actions.iter_mut().zip(&obs) {
-                *a = agent.act(o)?;
+                *a = agent.act(&scaled(o))?;
             }
             let s = env.step(&actions)?;
             for (j, o) in obs.iter().enumerate() {
                 agent.observe(Transition {
-                    obs: o.clone(),
+                    obs: scaled(o),
                     action: actions[j],
                     reward: (s.reward * reward_scale) as f32,
-                    next_obs: s.obs[j].clone(),
+                    next_obs: scaled(&s.obs[j]),
                     terminated: s.terminated,
                     truncated: s.truncated,
                 })?;
@@ -411,7 +431,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         ));
         bar.inc(1);
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
-            let mlp = agent.to_plain_mlp()?;
+            let mlp = export(&agent)?;
             let selector = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
             let v = ValidationConfig {
                 episodes: args.eval_episodes,
@@ -531,7 +551,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         &args.out,
         args.name.as_str(),
         &best,
-        &ckpt.with_extension("safetensors"),
+        &safetensors_bytes(&export(&agent)?)?,
         &json,
         args.ship_to.as_deref(),
     )?;

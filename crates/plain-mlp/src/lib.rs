@@ -269,6 +269,28 @@ impl PlainMlp {
         PlainMlp::new(layers, Activation::Relu)
     }
 
+    /// The network `x ↦ self(scale · x)` on the same shape: the first layer's weights multiplied
+    /// by `scale`. A network trained on inputs multiplied by `scale` (normalised inputs) becomes one
+    /// that takes the raw inputs. `scale` must be finite and non-zero.
+    ///
+    /// ```
+    /// let net = plain_mlp::PlainMlp::seeded_uniform(&[2, 8, 3], 1).unwrap();
+    /// let raw = net.with_input_scale(0.02).unwrap();
+    /// let (a, b) = (raw.forward(&[50.0, -25.0]).unwrap(), net.forward(&[1.0, -0.5]).unwrap());
+    /// assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
+    /// assert!(net.with_input_scale(f32::NAN).is_err());
+    /// ```
+    pub fn with_input_scale(&self, scale: f32) -> Result<Self, MlpError> {
+        if !scale.is_finite() || scale == 0.0 {
+            return Err(MlpError::Invalid(format!(
+                "input scale must be finite and non-zero, got {scale}"
+            )));
+        }
+        let mut layers = self.layers.clone();
+        layers[0].weight.iter_mut().for_each(|w| *w *= scale);
+        PlainMlp::new(layers, self.activation)
+    }
+
     /// The layers, in order.
     pub fn layers(&self) -> &[Linear] {
         &self.layers
