@@ -76,6 +76,9 @@ pub struct SelectionArgs {
     /// Minimum replay size before learning.
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: usize,
+    /// Gradient steps per decision (per herder's transition).
+    #[arg(long, default_value_t = 1)]
+    pub gradient_steps: usize,
     /// Synchronise the target network every C episodes.
     #[arg(long, default_value_t = 10)]
     pub target_update_interval: u64,
@@ -98,6 +101,10 @@ pub struct SelectionArgs {
     /// so it takes raw positions like the paper's (1 = raw inputs, the paper's).
     #[arg(long, default_value_t = 1.0)]
     pub obs_scale: f32,
+    /// Robustness training: per episode, draw `V_max,T, σ, c, λ ~ N(μ, (REL·μ)²)` as the
+    /// robustness experiment does (e.g. 0.1), from the stream `(seed, episode | 1 << 62)`.
+    #[arg(long)]
+    pub robust_training: Option<f64>,
     /// Start from these weights (a selection network of the same shape) instead of a random
     /// initialisation: fine-tuning, e.g. at a smaller `--nw`.
     #[arg(long)]
@@ -313,7 +320,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         batch_size: args.batch_size,
         gamma: args.gamma,
         train_freq: 1,
-        gradient_steps: 1,
+        gradient_steps: args.gradient_steps,
         exploration: Exploration::Exponential {
             initial: args.exploration_initial,
             final_eps: args.exploration_final,
@@ -379,7 +386,14 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         }
         let n_envs = envs.len();
         let env = &mut envs[ep as usize % n_envs];
-        let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), None)?;
+        let params = match args.robust_training {
+            Some(rel) => Some(
+                cfg.model
+                    .perturbed(rel, &mut episode_rng(args.seed, ep | 1 << 62))?,
+            ),
+            None => None,
+        };
+        let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), params)?;
         let last = loop {
             for (a, o) in actions.iter_mut().zip(&obs) {
                 *a = agent.act(&scaled(o))?;
