@@ -57,6 +57,21 @@ struct Tables {
     by_distance: [Cell; 6],
 }
 
+impl Tables {
+    /// Adds `other`'s counts cell by cell.
+    fn add(&mut self, other: &Tables) {
+        let pairs = self
+            .by_outside
+            .iter_mut()
+            .zip(&other.by_outside)
+            .chain(self.by_distance.iter_mut().zip(&other.by_distance));
+        for (a, b) in pairs {
+            a.steps += b.steps;
+            a.different += b.different;
+        }
+    }
+}
+
 /// Wraps the network selector; at herder 1's query compares with herder 0's choice this step.
 struct Recording<'a> {
     inner: MlpSelector,
@@ -94,14 +109,7 @@ impl Drop for Recording<'_> {
             .tables
             .lock()
             .expect("no panics while holding the lock");
-        for (a, b) in t.by_outside.iter_mut().zip(&self.local.by_outside) {
-            a.steps += b.steps;
-            a.different += b.different;
-        }
-        for (a, b) in t.by_distance.iter_mut().zip(&self.local.by_distance) {
-            a.steps += b.steps;
-            a.different += b.different;
-        }
+        t.add(&self.local);
     }
 }
 

@@ -340,20 +340,22 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         ..DqnConfig::default()
     };
     let mut agent = DqnAgent::new(obs_dim, cfg.m_hat, config.clone())?;
+    let scale = args.obs_scale;
+    if !scale.is_finite() || scale <= 0.0 {
+        anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");
+    }
+    // Every herder's observation as the agent sees it (times obs_scale), computed once.
+    let scaled = |mut obs: Vec<Vec<f32>>| -> Vec<Vec<f32>> {
+        obs.iter_mut().flatten().for_each(|x| *x *= scale);
+        obs
+    };
     if let Some(p) = &args.init {
         use anyhow::Context;
         // The file takes raw positions; the agent sees them times obs_scale.
         let raw = PlainMlp::from_safetensors_file(p)
             .with_context(|| format!("loading --init {}", p.display()))?;
-        agent.load_weights_from_bytes(&safetensors_bytes(
-            &raw.with_input_scale(1.0 / args.obs_scale)?,
-        )?)?;
+        agent.load_weights_from_bytes(&safetensors_bytes(&raw.with_input_scale(1.0 / scale)?)?)?;
     }
-    let scale = args.obs_scale;
-    if !scale.is_finite() || scale <= 0.0 {
-        anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");
-    }
-    let scaled = |o: &[f32]| -> Vec<f32> { o.iter().map(|x| x * scale).collect() };
     // The exported network takes raw positions.
     let export = |agent: &DqnAgent| -> anyhow::Result<PlainMlp> {
         Ok(agent.to_plain_mlp()?.with_input_scale(scale)?)
@@ -393,24 +395,25 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             ),
             None => None,
         };
-        let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), params)?;
+        let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);
         let last = loop {
             for (a, o) in actions.iter_mut().zip(&obs) {
-                *a = agent.act(&scaled(o))?;
+                *a = agent.act(o)?;
             }
             let s = env.step(&actions)?;
+            let next_obs = scaled(s.obs);
             for (j, o) in obs.iter().enumerate() {
                 agent.observe(Transition {
-                    obs: scaled(o),
+                    obs: o.clone(),
                     action: actions[j],
                     reward: (s.reward * reward_scale) as f32,
-                    next_obs: scaled(&s.obs[j]),
+                    next_obs: next_obs[j].clone(),
                     terminated: s.terminated,
                     truncated: s.truncated,
                 })?;
             }
             let done = s.terminated || s.truncated;
-            obs = s.obs;
+            obs = next_obs;
             if done {
                 break s.info;
             }

@@ -10,16 +10,6 @@ use plain_mlp::{PlainMlp, Scratch};
 use std::hint::black_box;
 use std::time::Duration;
 
-fn lcg(seed: u64) -> impl FnMut() -> f32 {
-    let mut s = seed;
-    move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
-    }
-}
-
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("argmax");
     g.warm_up_time(Duration::from_millis(500));
@@ -30,7 +20,7 @@ fn bench(c: &mut Criterion) {
         &[14, 512, 256, 5],
     ] {
         let mlp = PlainMlp::seeded_uniform(shape, 7).unwrap();
-        let mut next = lcg(11);
+        let mut next = plain_mlp::lcg_uniform(11);
         let inputs: Vec<Vec<f32>> = (0..64)
             .map(|_| (0..shape[0]).map(|_| next() * 100.0).collect())
             .collect();

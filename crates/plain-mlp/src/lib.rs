@@ -554,9 +554,16 @@ fn has_avx() -> bool {
     }
 }
 
-/// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): deterministic weights for
-/// [`PlainMlp::seeded_uniform`] and the tests.
-fn lcg_uniform(seed: u64) -> impl FnMut() -> f32 {
+/// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): the deterministic stream behind
+/// [`PlainMlp::seeded_uniform`], for benchmark and test inputs (not a statistical RNG).
+///
+/// ```
+/// let (mut a, mut b) = (plain_mlp::lcg_uniform(3), plain_mlp::lcg_uniform(3));
+/// let x = a();
+/// assert!((-0.5..0.5).contains(&x));
+/// assert_eq!(x, b());
+/// ```
+pub fn lcg_uniform(seed: u64) -> impl FnMut() -> f32 {
     let mut s = seed;
     move || {
         s = s
