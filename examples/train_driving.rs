@@ -32,15 +32,17 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::Rng;
 use serde::Serialize;
 use shepherd_rl::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use shepherd_rl::env::{
-    DrivingConfig, DrivingEnv, FirstVisible, MlpDriver, Scenario, ValidationConfig, episode_rng,
-    protocol::driving_training_ics, validate,
+    DrivingConfig, DrivingEnv, EpisodeRecord, FirstVisible, MlpDriver, Scenario, ValidationConfig,
+    episode_rng, protocol::driving_training_ics, validate,
 };
 use shepherd_rl::plot::{BLUE, Figure, Series, moving_average};
 use shepherd_rl::policy::SelectorKind;
 use shepherd_rl::provenance::Provenance;
+use shepherd_rl::sim::{State, Vec2};
 use shepherd_rl::training::{BestNetwork, Selection, write_result};
 
 #[derive(Parser, Debug, Clone, Serialize)]
@@ -122,6 +124,16 @@ struct Args {
     /// random initialisation: fine-tuning.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Start some episodes from recorded states instead: a `validate --failures` JSON (1h1t,
+    /// trajectories every 100 steps), e.g. of a seed apart from the validation seeds. Every
+    /// snapshot after step 0 is a candidate (herder and target positions, target at rest); the
+    /// episode's stream `(seed, episode | 1 << 61)` picks one. Teaches the network the states
+    /// where the previous one got stuck.
+    #[arg(long)]
+    start_states: Option<PathBuf>,
+    /// With `--start-states`: every this-many-th episode starts from a recorded state.
+    #[arg(long, default_value_t = 2)]
+    start_state_every: u64,
     /// Early stop: consecutive successes required in each quadrant (0 disables early stopping).
     #[arg(long, default_value_t = 10)]
     per_quadrant: u64,
@@ -221,6 +233,39 @@ fn main() -> Result<()> {
         anyhow::bail!("--ic-half-widths must be finite and > 0, got {half_widths:?}");
     }
 
+    // Recorded start states: (herder, target) positions.
+    let start_states: Vec<(Vec2, Vec2)> = match &args.start_states {
+        Some(p) => {
+            let text = fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let records: Vec<EpisodeRecord> = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {} (a validate --failures file)", p.display()))?;
+            let states: Vec<_> = records
+                .iter()
+                .filter_map(|r| r.trajectory.as_ref())
+                .flat_map(|t| {
+                    t.steps
+                        .iter()
+                        .zip(t.herders.iter().zip(&t.targets))
+                        .filter(|(k, (h, tg))| **k > 0 && h.len() == 1 && tg.len() == 1)
+                        .map(|(_, (h, tg))| {
+                            (Vec2::new(h[0][0], h[0][1]), Vec2::new(tg[0][0], tg[0][1]))
+                        })
+                })
+                .collect();
+            if states.is_empty() {
+                anyhow::bail!(
+                    "--start-states {}: no 1-herder 1-target snapshots",
+                    p.display()
+                );
+            }
+            states
+        }
+        None => Vec::new(),
+    };
+    if !start_states.is_empty() && args.start_state_every == 0 {
+        anyhow::bail!("--start-state-every must be > 0");
+    }
+
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} ep  {msg}",
@@ -246,7 +291,16 @@ fn main() -> Result<()> {
         }
         let (herder_ic, target_ic, q) =
             driving_training_ics(ep, half_widths[(ep / 4) as usize % half_widths.len()]);
-        let (mut obs, _) = env.reset_with(episode_rng(args.seed, ep), &herder_ic, &target_ic)?;
+        let (mut obs, _) = if !start_states.is_empty() && (ep + 1) % args.start_state_every == 0 {
+            let mut pick = episode_rng(args.seed, ep | 1 << 61);
+            let (h, t) = start_states[pick.random_range(0..start_states.len())];
+            env.reset_to(
+                State::at_rest(vec![h], vec![t])?,
+                episode_rng(args.seed, ep),
+            )?
+        } else {
+            env.reset_with(episode_rng(args.seed, ep), &herder_ic, &target_ic)?
+        };
         let step = loop {
             let a = agent.act(&obs)?;
             let s = env.step(a)?;

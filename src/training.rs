@@ -11,8 +11,8 @@ use serde::Serialize;
 
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
-    DrivingController, EnvConfig, MlpDriver, MlpSelector, Scenario, ShepherdingEnv,
-    ValidationConfig, episode_rng, plain_mlp::PlainMlp, validate,
+    CooperationTracker, DrivingController, EnvConfig, MlpDriver, MlpSelector, Scenario,
+    ShepherdingEnv, ValidationConfig, episode_rng, plain_mlp::PlainMlp, validate,
 };
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
@@ -105,6 +105,15 @@ pub struct SelectionArgs {
     /// robustness experiment does (e.g. 0.1), from the stream `(seed, episode | 1 << 62)`.
     #[arg(long)]
     pub robust_training: Option<f64>,
+    /// Reward shaping (not in the paper; 0 = the paper's global reward): subtract this much per
+    /// step, per herder pair, while two herders pursue the same target, i.e. the window's
+    /// reward fed to the learner is `Σ_k (r_k − P·(n − 1)(1 − CM_k))`. The logged cumulative
+    /// reward stays the paper's.
+    #[arg(long, default_value_t = 0.0)]
+    pub same_target_penalty: f64,
+    /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
+    #[arg(long, default_value_t = false)]
+    pub save_every_eval: bool,
     /// Start from these weights (a selection network of the same shape) instead of a random
     /// initialisation: fine-tuning, e.g. at a smaller `--nw`.
     #[arg(long)]
@@ -250,6 +259,33 @@ pub fn write_result(
     Ok(result)
 }
 
+/// The `--same-target-penalty` shaping of one decision's window reward: `reward` minus
+/// `penalty` per step of the window (`steps`) per collision, where the collisions are the
+/// herders pursuing a target another herder already pursues, `(n − 1)(1 − CM_k)`.
+///
+/// ```
+/// use shepherd_rl::training::same_target_shaping;
+/// assert_eq!(same_target_shaping(-50.0, 2.0, &[Some(4), Some(4)], 100), -250.0);
+/// assert_eq!(same_target_shaping(-50.0, 2.0, &[Some(4), Some(1)], 100), -50.0);
+/// assert_eq!(same_target_shaping(-50.0, 2.0, &[Some(4), None], 100), -50.0);
+/// assert_eq!(same_target_shaping(-50.0, 2.0, &[Some(1); 3], 10), -90.0); // 2 collisions
+/// assert_eq!(same_target_shaping(-50.0, 2.0, &[Some(1)], 10), -50.0); // one herder
+/// ```
+pub fn same_target_shaping(
+    reward: f64,
+    penalty: f64,
+    choices: &[Option<usize>],
+    steps: u64,
+) -> f64 {
+    match CooperationTracker::step_value(choices) {
+        Some(cm) if penalty != 0.0 => {
+            let collisions = (choices.len() - 1) as f64 * (1.0 - cm);
+            reward - penalty * collisions * steps as f64
+        }
+        _ => reward,
+    }
+}
+
 /// What one training run did.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelectionRun {
@@ -311,6 +347,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             })
             .collect::<Result<Vec<_>, _>>()?
     };
+    let penalty = args.same_target_penalty;
+    if !penalty.is_finite() || penalty < 0.0 {
+        anyhow::bail!("--same-target-penalty must be finite and >= 0, got {penalty}");
+    }
     let obs_dim = cfg.observation_len();
     let reward_scale = args.reward_scale.unwrap_or(1.0 / args.nw as f64);
     let config = DqnConfig {
@@ -400,13 +440,15 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             for (a, o) in actions.iter_mut().zip(&obs) {
                 *a = agent.act(o)?;
             }
+            let k0 = env.info().step;
             let s = env.step(&actions)?;
+            let shaped = same_target_shaping(s.reward, penalty, env.choices(), s.info.step - k0);
             let next_obs = scaled(s.obs);
             for (j, o) in obs.iter().enumerate() {
                 agent.observe(Transition {
                     obs: o.clone(),
                     action: actions[j],
-                    reward: (s.reward * reward_scale) as f32,
+                    reward: (shaped * reward_scale) as f32,
                     next_obs: next_obs[j].clone(),
                     terminated: s.terminated,
                     truncated: s.truncated,
@@ -458,6 +500,13 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             };
             let s = validate(&eval_cfg, &v, |_| (selector.clone(), driver.clone()), || {})?;
             evals.push((ep + 1, s.success_rate, s.settling_time_mean, s.cm));
+            if args.save_every_eval {
+                fs::write(
+                    args.out
+                        .join(format!("{}-ep{}.safetensors", args.name, ep + 1)),
+                    safetensors_bytes(&mlp)?,
+                )?;
+            }
             let better = BestNetwork::consider(
                 &mut best,
                 ep + 1,

@@ -27,9 +27,25 @@ pub struct CooperationTracker {
 impl CooperationTracker {
     /// Records one step's choices (one entry per herder).
     pub fn observe(&mut self, choices: &[Option<usize>]) {
+        if let Some(v) = Self::step_value(choices) {
+            self.sum += v;
+            self.steps += 1;
+        }
+    }
+
+    /// One step's `CM_k` for these choices (`None` for fewer than two herders).
+    ///
+    /// ```
+    /// use shepherd_env::CooperationTracker;
+    /// assert_eq!(CooperationTracker::step_value(&[Some(3), Some(3)]), Some(0.0));
+    /// assert_eq!(CooperationTracker::step_value(&[Some(3), None]), Some(1.0));
+    /// assert_eq!(CooperationTracker::step_value(&[Some(1), Some(1), Some(2)]), Some(0.5));
+    /// assert_eq!(CooperationTracker::step_value(&[Some(1)]), None);
+    /// ```
+    pub fn step_value(choices: &[Option<usize>]) -> Option<f64> {
         let n = choices.len();
         if n < 2 {
-            return;
+            return None;
         }
         let mut pursuing = 0usize;
         let mut distinct = 0usize;
@@ -42,8 +58,7 @@ impl CooperationTracker {
             }
         }
         let collisions = pursuing - distinct;
-        self.sum += (n - 1 - collisions) as f64 / (n - 1) as f64;
-        self.steps += 1;
+        Some((n - 1 - collisions) as f64 / (n - 1) as f64)
     }
 
     /// Mean over the observed steps (`None` before any step, or for a single herder).

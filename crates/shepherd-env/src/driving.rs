@@ -142,7 +142,43 @@ impl DrivingEnv {
         herder_ic: &InitialCondition,
         target_ic: &InitialCondition,
     ) -> Result<([f32; 6], Info), EnvError> {
-        self.state = State::sample(1, 1, herder_ic, target_ic, &mut rng)?;
+        let state = State::sample(1, 1, herder_ic, target_ic, &mut rng)?;
+        self.reset_to(state, rng)
+    }
+
+    /// Starts an episode from a given state (one herder, one target; velocity included), e.g.
+    /// a state where an earlier policy got stuck.
+    ///
+    /// ```
+    /// use rand::SeedableRng;
+    /// use shepherd_env::{DrivingConfig, DrivingEnv};
+    /// use shepherd_sim::{State, Vec2};
+    /// let mut env = DrivingEnv::new(DrivingConfig::default()).unwrap();
+    /// let state = State::at_rest(vec![Vec2::new(40.0, 0.0)], vec![Vec2::new(36.0, 0.0)]).unwrap();
+    /// let (obs, info) = env.reset_to(state, rand_chacha::ChaCha8Rng::seed_from_u64(1)).unwrap();
+    /// assert_eq!(obs, [36.0, 0.0, 0.0, 0.0, 40.0, 0.0]);
+    /// assert_eq!(info.step, 0);
+    /// // Two herders do not fit the driving environment.
+    /// let two = State::at_rest(vec![Vec2::zeros(); 2], vec![Vec2::zeros()]).unwrap();
+    /// assert!(env.reset_to(two, rand_chacha::ChaCha8Rng::seed_from_u64(1)).is_err());
+    /// ```
+    pub fn reset_to(
+        &mut self,
+        state: State,
+        rng: ChaCha8Rng,
+    ) -> Result<([f32; 6], Info), EnvError> {
+        state.check()?;
+        if state.num_herders() != 1 || state.num_targets() != 1 {
+            return Err(crate::error::config(
+                "state",
+                format!(
+                    "has {} herders and {} targets, the driving environment 1 and 1",
+                    state.num_herders(),
+                    state.num_targets()
+                ),
+            ));
+        }
+        self.state = state;
         self.rng = rng;
         self.k = 0;
         self.settle = SettlingTracker::new(self.cfg.settle_steps, self.cfg.horizon);

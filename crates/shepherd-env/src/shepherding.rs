@@ -236,6 +236,12 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         &self.visible_targets[j]
     }
 
+    /// Each herder's current choice as a global target index (`None`: none yet); held by
+    /// [`step`](Self::step) for the whole selection window.
+    pub fn choices(&self) -> &[Option<usize>] {
+        &self.choices
+    }
+
     /// Status.
     pub fn info(&self) -> Info {
         Info {
