@@ -291,6 +291,60 @@ impl PlainMlp {
         PlainMlp::new(layers, self.activation)
     }
 
+    /// The element-wise mean of the weights and biases of networks of one shape and activation
+    /// (a "model soup", Wortsman et al. 2022; stochastic weight averaging when the networks are
+    /// checkpoints of one run). Sums in f64. Meaningful for networks fine-tuned from a common
+    /// parent, which stay in one basin; for unrelated networks the mean is usually useless.
+    ///
+    /// ```
+    /// use plain_mlp::PlainMlp;
+    /// let (a, b) = (PlainMlp::seeded_uniform(&[2, 4, 3], 1).unwrap(), PlainMlp::seeded_uniform(&[2, 4, 3], 2).unwrap());
+    /// let m = PlainMlp::average(&[a.clone(), b.clone()]).unwrap();
+    /// let (wa, wb, wm) = (&a.layers()[1].weight, &b.layers()[1].weight, &m.layers()[1].weight);
+    /// assert!((wm[0] - 0.5 * (wa[0] + wb[0])).abs() < 1e-7);
+    /// assert_eq!(PlainMlp::average(&[a.clone()]).unwrap(), a);
+    /// assert!(PlainMlp::average(&[]).is_err());
+    /// assert!(PlainMlp::average(&[a, PlainMlp::seeded_uniform(&[2, 5, 3], 1).unwrap()]).is_err());
+    /// ```
+    pub fn average(nets: &[PlainMlp]) -> Result<Self, MlpError> {
+        let first = nets
+            .first()
+            .ok_or_else(|| MlpError::Invalid("average of no networks".into()))?;
+        if let Some((i, n)) = nets
+            .iter()
+            .enumerate()
+            .find(|(_, n)| n.shape() != first.shape() || n.activation != first.activation)
+        {
+            return Err(MlpError::Invalid(format!(
+                "network {i} has shape {:?} ({:?}), network 0 {:?} ({:?})",
+                n.shape(),
+                n.activation,
+                first.shape(),
+                first.activation
+            )));
+        }
+        let mean = |pick: &dyn Fn(&PlainMlp) -> &[f32]| -> Vec<f32> {
+            (0..pick(first).len())
+                .map(|k| {
+                    let sum: f64 = nets.iter().map(|n| pick(n)[k] as f64).sum();
+                    (sum / nets.len() as f64) as f32
+                })
+                .collect()
+        };
+        let layers = (0..first.layers.len())
+            .map(|l| {
+                let f = &first.layers[l];
+                Linear::new(
+                    f.in_dim,
+                    f.out_dim,
+                    mean(&|n| &n.layers[l].weight),
+                    mean(&|n| &n.layers[l].bias),
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        PlainMlp::new(layers, first.activation)
+    }
+
     /// The layers, in order.
     pub fn layers(&self) -> &[Linear] {
         &self.layers

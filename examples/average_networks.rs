@@ -1,0 +1,134 @@
+//! Average the weights of networks of one shape: a "model soup" (Wortsman et al., 2022).
+//!
+//! ```text
+//! cargo run --release --example average_networks -- --out runs/driving-soup/driving.safetensors \
+//!     runs/drv-D3-wide-ft/driving.safetensors runs/drv-D4r-150/driving.safetensors
+//! ```
+//!
+//! Networks fine-tuned from one parent stay in one basin of the loss, and the element-wise mean
+//! of their weights is often better than each of them: for the driving network the greedy
+//! policy's rare stalls (a herder hovering just outside the repulsion range behind a far target,
+//! where the 25 Q-values differ by < 1 in ≈ 3000) come from approximation noise that the mean
+//! cancels. Unrelated networks (different initialisations) do not average into anything useful.
+//! Validate the result (`validate --driver FILE`) on a seed apart from the ones you report.
+//!
+//! Writes `--out` (safetensors, `net.0`, `net.2`, … names) and a JSON sidecar beside it
+//! (`<out stem>.json`: command, commit, the inputs with their own sidecars — `run.json` in the
+//! input's folder, or `<input stem>.json` beside it — and wall time); with `--ship-to DIR` both
+//! again as `DIR/<name>.safetensors` + `DIR/<name>.json`.
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use serde::Serialize;
+use shepherd_rl::env::plain_mlp::PlainMlp;
+use shepherd_rl::provenance::Provenance;
+use shepherd_rl::training::safetensors_bytes;
+
+#[derive(Parser, Debug, Serialize)]
+#[command(about = "Average the weights of networks of one shape (a model soup)")]
+struct Args {
+    /// The networks (safetensors, same shape; ours or the authors' layer naming).
+    #[arg(required = true)]
+    inputs: Vec<PathBuf>,
+    /// Where to write the mean network.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also write it and its sidecar here as `<name>.safetensors` + `<name>.json`.
+    #[arg(long)]
+    ship_to: Option<PathBuf>,
+    /// Base name with `--ship-to` (default: the stem of `--out`).
+    #[arg(long)]
+    name: Option<String>,
+}
+
+#[derive(Serialize)]
+struct Input {
+    path: PathBuf,
+    bytes: usize,
+    /// The input's own sidecar, when one was found.
+    sidecar: Option<serde_json::Value>,
+}
+
+/// `run.json` in the network's folder, else `<stem>.json` beside it.
+fn sidecar_of(path: &Path) -> Result<Option<serde_json::Value>> {
+    let candidates = [path.with_file_name("run.json"), path.with_extension("json")];
+    for c in candidates.iter().filter(|c| c.is_file()) {
+        let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
+        let v = serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
+        return Ok(Some(v));
+    }
+    Ok(None)
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let provenance = Provenance::capture();
+    let start = Instant::now();
+    let mut nets = Vec::new();
+    let mut inputs = Vec::new();
+    for p in &args.inputs {
+        let bytes = fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+        nets.push(
+            PlainMlp::from_safetensors_bytes(&bytes)
+                .with_context(|| format!("loading {}", p.display()))?,
+        );
+        inputs.push(Input {
+            path: p.clone(),
+            bytes: bytes.len(),
+            sidecar: sidecar_of(p)?,
+        });
+    }
+    let mean = PlainMlp::average(&nets)?;
+    let weights = safetensors_bytes(&mean)?;
+
+    #[derive(Serialize)]
+    struct Sidecar<'a> {
+        what: String,
+        provenance: &'a Provenance,
+        shape: Vec<usize>,
+        inputs: &'a [Input],
+        wall_s: f64,
+    }
+    let sidecar = Sidecar {
+        what: format!(
+            "element-wise mean of the weights of {} networks (examples/average_networks.rs)",
+            nets.len()
+        ),
+        provenance: &provenance,
+        shape: mean.shape(),
+        inputs: &inputs,
+        wall_s: start.elapsed().as_secs_f64(),
+    };
+    let json = serde_json::to_string_pretty(&sidecar)?;
+    let dir = args
+        .out
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(dir)?;
+    let stem = args
+        .out
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .context("--out needs a file name")?
+        .to_string();
+    fs::write(&args.out, &weights)?;
+    fs::write(args.out.with_extension("json"), &json)?;
+    if let Some(ship) = &args.ship_to {
+        let name = args.name.clone().unwrap_or(stem);
+        fs::create_dir_all(ship)?;
+        fs::write(ship.join(format!("{name}.safetensors")), &weights)?;
+        fs::write(ship.join(format!("{name}.json")), &json)?;
+    }
+    println!(
+        "mean of {} networks {:?} -> {} ({} bytes)",
+        nets.len(),
+        mean.shape(),
+        args.out.display(),
+        weights.len()
+    );
+    Ok(())
+}
