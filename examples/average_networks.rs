@@ -55,12 +55,15 @@ struct Input {
 /// `run.json` in the network's folder, else `<stem>.json` beside it.
 fn sidecar_of(path: &Path) -> Result<Option<serde_json::Value>> {
     let candidates = [path.with_file_name("run.json"), path.with_extension("json")];
-    for c in candidates.iter().filter(|c| c.is_file()) {
-        let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
-        let v = serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
-        return Ok(Some(v));
+    match candidates.iter().find(|c| c.is_file()) {
+        Some(c) => {
+            let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
+            let v =
+                serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
+            Ok(Some(v))
+        }
+        None => Ok(None),
     }
-    Ok(None)
 }
 
 fn main() -> Result<()> {
