@@ -4,7 +4,7 @@
 //!
 //! | name | network | trained by |
 //! | --- | --- | --- |
-//! | `driving` | 6 → 128 → 64 → 25 | `cargo run --release --example train_driving` |
+//! | `driving` | 6 → 128 → 64 → 25 | `cargo run --release --example train_driving` (two fine-tunes of one network), then their weights averaged by `--example average_networks` |
 //! | `selection` | 12 → 512 → 256 → 5 (n̂ = 1, m̂ = 5) | `cargo run --release --example train_selection` |
 //! | `cooperative` | 14 → 512 → 256 → 5 (n̂ = 2, m̂ = 5) | `cargo run --release --example train_cooperative` |
 //!
