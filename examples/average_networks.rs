@@ -13,9 +13,10 @@
 //! Validate the result (`validate --driver FILE`) on a seed apart from the ones you report.
 //!
 //! Writes `--out` (safetensors, `net.0`, `net.2`, … names) and a JSON sidecar beside it
-//! (`<out stem>.json`: command, commit, the inputs with their own sidecars — `run.json` in the
-//! input's folder, or `<input stem>.json` beside it — and wall time); with `--ship-to DIR` both
+//! (`<out stem>.json`: command, commit, the inputs, their own sidecars — `run.json` in the
+//! input's folder, or `<input stem>.json` beside it, each once — and wall time); with `--ship-to DIR` both
 //! again as `DIR/<name>.safetensors` + `DIR/<name>.json`.
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -48,22 +49,15 @@ struct Args {
 struct Input {
     path: PathBuf,
     bytes: usize,
-    /// The input's own sidecar, when one was found.
-    sidecar: Option<serde_json::Value>,
+    /// The input's own sidecar (a key of `sidecars`), when one was found.
+    sidecar: Option<PathBuf>,
 }
 
 /// `run.json` in the network's folder, else `<stem>.json` beside it.
-fn sidecar_of(path: &Path) -> Result<Option<serde_json::Value>> {
-    let candidates = [path.with_file_name("run.json"), path.with_extension("json")];
-    match candidates.iter().find(|c| c.is_file()) {
-        Some(c) => {
-            let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
-            let v =
-                serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
-            Ok(Some(v))
-        }
-        None => Ok(None),
-    }
+fn sidecar_of(path: &Path) -> Option<PathBuf> {
+    [path.with_file_name("run.json"), path.with_extension("json")]
+        .into_iter()
+        .find(|c| c.is_file())
 }
 
 fn main() -> Result<()> {
@@ -72,16 +66,25 @@ fn main() -> Result<()> {
     let start = Instant::now();
     let mut nets = Vec::new();
     let mut inputs = Vec::new();
+    // Each sidecar once (checkpoints of one run share their run.json).
+    let mut sidecars = BTreeMap::new();
     for p in &args.inputs {
         let bytes = fs::read(p).with_context(|| format!("reading {}", p.display()))?;
         nets.push(
             PlainMlp::from_safetensors_bytes(&bytes)
                 .with_context(|| format!("loading {}", p.display()))?,
         );
+        let sidecar = sidecar_of(p);
+        if let Some(c) = sidecar.as_ref().filter(|c| !sidecars.contains_key(*c)) {
+            let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
+            let v: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
+            sidecars.insert(c.clone(), v);
+        }
         inputs.push(Input {
             path: p.clone(),
             bytes: bytes.len(),
-            sidecar: sidecar_of(p)?,
+            sidecar,
         });
     }
     let mean = PlainMlp::average(&nets)?;
@@ -93,6 +96,7 @@ fn main() -> Result<()> {
         provenance: &'a Provenance,
         shape: Vec<usize>,
         inputs: &'a [Input],
+        sidecars: &'a BTreeMap<PathBuf, serde_json::Value>,
         wall_s: f64,
     }
     let sidecar = Sidecar {
@@ -103,6 +107,7 @@ fn main() -> Result<()> {
         provenance: &provenance,
         shape: mean.shape(),
         inputs: &inputs,
+        sidecars: &sidecars,
         wall_s: start.elapsed().as_secs_f64(),
     };
     let json = serde_json::to_string_pretty(&sidecar)?;
