@@ -40,6 +40,10 @@ struct Args {
     /// Also write it and its sidecar here as `<name>.safetensors` + `<name>.json`.
     #[arg(long)]
     ship_to: Option<PathBuf>,
+    /// Further sidecars to keep with the result (e.g. of the networks the inputs were
+    /// fine-tuned from, or of the driver they were trained with), comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    lineage: Vec<PathBuf>,
     /// Base name with `--ship-to` (default: the stem of `--out`).
     #[arg(long)]
     name: Option<String>,
@@ -86,6 +90,12 @@ fn main() -> Result<()> {
             bytes: bytes.len(),
             sidecar,
         });
+    }
+    for c in &args.lineage {
+        let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
+        sidecars.insert(c.clone(), v);
     }
     let mean = PlainMlp::average(&nets)?;
     let weights = safetensors_bytes(&mean)?;
