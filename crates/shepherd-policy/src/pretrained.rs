@@ -6,7 +6,7 @@
 //! | --- | --- | --- |
 //! | `driving` | 6 → 128 → 64 → 25 | `cargo run --release --example train_driving` (two fine-tunes of one network), then their weights averaged by `--example average_networks` |
 //! | `selection` | 12 → 512 → 256 → 5 (n̂ = 1, m̂ = 5) | `cargo run --release --example train_selection` |
-//! | `cooperative` | 14 → 512 → 256 → 5 (n̂ = 2, m̂ = 5) | `cargo run --release --example train_cooperative` |
+//! | `cooperative` | 14 → 512 → 256 → 5 (n̂ = 2, m̂ = 5) | `cargo run --release --example train_cooperative` (a run, then three fine-tunes), then 33 of their checkpoints averaged by `--example average_networks` |
 //!
 //! A network that was not shipped with this build is reported as [`PretrainedError::NotShipped`].
 //!
