@@ -100,13 +100,30 @@ fn main() -> Result<()> {
     let mean = PlainMlp::average(&nets)?;
     let weights = safetensors_bytes(&mean)?;
 
+    // The training summary of every input run, by its sidecar: what a trainer's sidecar has at
+    // the top level, so every shipped sidecar answers "seed, episodes, config" the same way.
+    let per_run = |key: &str| -> BTreeMap<PathBuf, serde_json::Value> {
+        inputs
+            .iter()
+            .filter_map(|i| i.sidecar.as_ref())
+            .filter_map(|c| Some((c.clone(), sidecars.get(c)?.get(key)?.clone())))
+            .collect()
+    };
+
     #[derive(Serialize)]
     struct Sidecar<'a> {
         what: String,
         provenance: &'a Provenance,
         shape: Vec<usize>,
         inputs: &'a [Input],
+        /// Per input run (keyed by its sidecar): its seed, episodes, configs and wall time.
+        seed: BTreeMap<PathBuf, serde_json::Value>,
+        episodes: BTreeMap<PathBuf, serde_json::Value>,
+        dqn_config: BTreeMap<PathBuf, serde_json::Value>,
+        env_config: BTreeMap<PathBuf, serde_json::Value>,
+        training_wall_s: BTreeMap<PathBuf, serde_json::Value>,
         sidecars: &'a BTreeMap<PathBuf, serde_json::Value>,
+        /// Seconds this averaging took.
         wall_s: f64,
     }
     let sidecar = Sidecar {
@@ -117,6 +134,11 @@ fn main() -> Result<()> {
         provenance: &provenance,
         shape: mean.shape(),
         inputs: &inputs,
+        seed: per_run("seed"),
+        episodes: per_run("episodes"),
+        dqn_config: per_run("dqn_config"),
+        env_config: per_run("env_config"),
+        training_wall_s: per_run("wall_s"),
         sidecars: &sidecars,
         wall_s: start.elapsed().as_secs_f64(),
     };

@@ -21,6 +21,9 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         assert_eq!(&net.shape(), shape, "{name}");
         let sidecar: serde_json::Value =
             serde_json::from_str(pretrained::sidecar(name).unwrap()).unwrap();
+        let command = sidecar["provenance"]["command"].as_str().unwrap();
+        let averaged = command.contains("average_networks");
+        assert!(averaged || command.contains("train_"), "{name}: {command}");
         for key in [
             "provenance",
             "seed",
@@ -31,12 +34,17 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         ] {
             assert!(sidecar.get(key).is_some(), "{name}: sidecar lacks '{key}'");
         }
-        assert!(
-            sidecar["provenance"]["command"]
-                .as_str()
-                .unwrap()
-                .contains("train_")
-        );
+        if averaged {
+            // Per input run, keyed by the run's sidecar, which is stored in full.
+            for key in ["seed", "episodes", "dqn_config", "env_config"] {
+                let runs = sidecar[key].as_object().unwrap();
+                assert!(!runs.is_empty(), "{name}: '{key}' names no run");
+                for run in runs.keys() {
+                    assert!(sidecar["sidecars"].get(run).is_some(), "{name}: {run}");
+                }
+            }
+            assert!(!sidecar["inputs"].as_array().unwrap().is_empty());
+        }
         assert!(!sidecar["provenance"]["commit"].as_str().unwrap().is_empty());
     }
     for missing in ["driving", "selection", "cooperative"]
