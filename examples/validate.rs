@@ -16,7 +16,7 @@
 //! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--horizon N_h`, `--ic radius|area`,
 //!   `--threads N`.
 //! - `--json PATH`, `--csv PATH`, `--failures PATH` (the failed episodes' trajectories); a progress bar on stderr and a one-line summary on stdout.
-//! - `--require-success X` and `--require-tau MIN,MAX` turn the run into a check (exit code 3 if missed).
+//! - `--require-success X`, `--require-tau MIN,MAX` and `--require-cm X` turn the run into a check (exit code 3 if missed).
 use std::fs;
 use std::path::PathBuf;
 
@@ -87,6 +87,9 @@ struct Args {
     /// Fail (exit 3) if the mean settling time is outside MIN,MAX.
     #[arg(long, value_delimiter = ',')]
     require_tau: Option<Vec<f64>>,
+    /// Fail (exit 3) if the cooperative metric CM is below this (or undefined: one herder).
+    #[arg(long)]
+    require_cm: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -328,6 +331,11 @@ fn main() -> Result<()> {
             "mean tau* {:.1} outside [{}, {}]",
             out.settling_time_mean, r[0], r[1]
         ));
+    }
+    if let Some(min) = args.require_cm
+        && out.cm.is_none_or(|c| c.is_nan() || c < min)
+    {
+        failed.push(format!("CM {:?} < required {min}", out.cm));
     }
     if !failed.is_empty() {
         eprintln!("check failed: {}", failed.join("; "));
