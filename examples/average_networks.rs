@@ -57,6 +57,12 @@ struct Input {
     sidecar: Option<PathBuf>,
 }
 
+/// A JSON file, with its path in the error.
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
 /// `run.json` in the network's folder, else `<stem>.json` beside it.
 fn sidecar_of(path: &Path) -> Option<PathBuf> {
     [path.with_file_name("run.json"), path.with_extension("json")]
@@ -80,10 +86,7 @@ fn main() -> Result<()> {
         );
         let sidecar = sidecar_of(p);
         if let Some(c) = sidecar.as_ref().filter(|c| !sidecars.contains_key(*c)) {
-            let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
-            let v: serde_json::Value =
-                serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
-            sidecars.insert(c.clone(), v);
+            sidecars.insert(c.clone(), read_json(c)?);
         }
         inputs.push(Input {
             path: p.clone(),
@@ -92,10 +95,7 @@ fn main() -> Result<()> {
         });
     }
     for c in &args.lineage {
-        let text = fs::read_to_string(c).with_context(|| format!("reading {}", c.display()))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", c.display()))?;
-        sidecars.insert(c.clone(), v);
+        sidecars.insert(c.clone(), read_json(c)?);
     }
     let mean = PlainMlp::average(&nets)?;
     let weights = safetensors_bytes(&mean)?;

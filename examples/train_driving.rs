@@ -292,7 +292,7 @@ fn main() -> Result<()> {
         let (herder_ic, target_ic, q) =
             driving_training_ics(ep, half_widths[(ep / 4) as usize % half_widths.len()]);
         let (mut obs, _) = if !start_states.is_empty() && (ep + 1) % args.start_state_every == 0 {
-            let mut pick = episode_rng(args.seed, ep | 1 << 61);
+            let mut pick = episode_rng(args.seed, ep | shepherd_rl::env::stream::START_STATE);
             let (h, t) = start_states[pick.random_range(0..start_states.len())];
             env.reset_to(
                 State::at_rest(vec![h], vec![t])?,

@@ -429,10 +429,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         let n_envs = envs.len();
         let env = &mut envs[ep as usize % n_envs];
         let params = match args.robust_training {
-            Some(rel) => Some(
-                cfg.model
-                    .perturbed(rel, &mut episode_rng(args.seed, ep | 1 << 62))?,
-            ),
+            Some(rel) => Some(cfg.model.perturbed(
+                rel,
+                &mut episode_rng(args.seed, ep | crate::env::stream::ROBUST_TRAINING),
+            )?),
             None => None,
         };
         let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);

@@ -39,7 +39,7 @@ pub use learned::{MlpDriver, MlpSelector, driving_observation};
 pub use observation::SelectionObserver;
 pub use record::{EpisodeRecord, Trajectory};
 pub use reward::DrivingReward;
-pub use rng::episode_rng;
+pub use rng::{episode_rng, stream};
 pub use settling::SettlingTracker;
 pub use shepherding::{Info, MultiStep, ShepherdingEnv};
 pub use validation::{ValidationConfig, ValidationSummary, validate};

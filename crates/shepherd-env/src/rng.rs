@@ -18,3 +18,15 @@ pub fn episode_rng(seed: u64, index: u64) -> ChaCha8Rng {
     rng.set_stream(index);
     rng
 }
+
+/// Stream tags: OR-ed into an episode index to give a second, independent stream for the same
+/// episode, so drawing extra randomness never shifts the episode's own stream (its initial
+/// conditions and noise). Episode indices stay below `1 << 61`.
+pub mod stream {
+    /// The robustness experiment's parameter draw in validation: `(seed, i | ROBUST_VALIDATION)`.
+    pub const ROBUST_VALIDATION: u64 = 1 << 63;
+    /// The selection trainers' `--robust-training` parameter draw: `(seed, episode | ROBUST_TRAINING)`.
+    pub const ROBUST_TRAINING: u64 = 1 << 62;
+    /// `train_driving --start-states`: which recorded state an episode starts from.
+    pub const START_STATE: u64 = 1 << 61;
+}

@@ -175,10 +175,10 @@ where
             env.capture_trajectory(v.capture_every);
         }
         let params = match v.robust {
-            Some(rel) => Some(
-                cfg.model
-                    .perturbed(rel, &mut episode_rng(v.seed, i | 1 << 63))?,
-            ),
+            Some(rel) => Some(cfg.model.perturbed(
+                rel,
+                &mut episode_rng(v.seed, i | crate::rng::stream::ROBUST_VALIDATION),
+            )?),
             None => None,
         };
         env.reset_with(episode_rng(v.seed, i), params)?;
