@@ -428,13 +428,13 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         }
         let n_envs = envs.len();
         let env = &mut envs[ep as usize % n_envs];
-        let params = match args.robust_training {
-            Some(rel) => Some(cfg.model.perturbed(
-                rel,
-                &mut episode_rng(args.seed, ep | crate::env::stream::ROBUST_TRAINING),
-            )?),
-            None => None,
-        };
+        let params = crate::env::protocol::robustness_params(
+            &cfg.model,
+            args.robust_training,
+            args.seed,
+            ep,
+            crate::env::stream::ROBUST_TRAINING,
+        )?;
         let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);
         let last = loop {
             for (a, o) in actions.iter_mut().zip(&obs) {

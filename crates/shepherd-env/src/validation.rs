@@ -174,13 +174,13 @@ where
         if i < v.capture_episodes {
             env.capture_trajectory(v.capture_every);
         }
-        let params = match v.robust {
-            Some(rel) => Some(cfg.model.perturbed(
-                rel,
-                &mut episode_rng(v.seed, i | crate::rng::stream::ROBUST_VALIDATION),
-            )?),
-            None => None,
-        };
+        let params = crate::protocol::robustness_params(
+            &cfg.model,
+            v.robust,
+            v.seed,
+            i,
+            crate::rng::stream::ROBUST_VALIDATION,
+        )?;
         env.reset_with(episode_rng(v.seed, i), params)?;
         let rec = env.run_episode(&mut selector, i)?;
         progress();
