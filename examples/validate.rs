@@ -26,7 +26,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, TargetSelector,
+    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, TargetSelector,
     ValidationConfig, validate,
 };
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
@@ -69,6 +69,10 @@ struct Args {
     /// Initial positions: radius (r ~ U(0, L/2)) or area (area-uniform disc).
     #[arg(long, default_value = "radius")]
     ic: String,
+    /// Which targets each herder senses: nearest (the paper's m̂ nearest) or outside-goal (the m̂
+    /// nearest outside the goal region, topped up from inside; not in the paper).
+    #[arg(long, default_value = "nearest")]
+    sensing: String,
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -104,6 +108,7 @@ struct Summary {
     horizon: u64,
     nw: u64,
     ic: String,
+    sensing: String,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -152,6 +157,7 @@ fn main() -> Result<()> {
         cfg.m_hat = cfg.m_hat.min(m.max(1));
     }
     cfg.selection_window = args.nw;
+    cfg.sensing = Sensing::parse(&args.sensing)?;
     if let Some(h) = args.horizon {
         cfg.horizon = h;
     }
@@ -265,6 +271,7 @@ fn main() -> Result<()> {
         horizon: cfg.horizon,
         nw: cfg.selection_window,
         ic: args.ic.clone(),
+        sensing: cfg.sensing.name().into(),
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,

@@ -36,6 +36,21 @@ pub struct SelectionArgs {
     /// Targets m (= m̂).
     #[arg(long, default_value_t = 5)]
     pub targets: usize,
+    /// Targets each herder senses, m̂ (default: m, every target). Fewer than m trains where
+    /// there are more targets than are sensed, as in the paper's large-scale scenario.
+    #[arg(long)]
+    pub sensed_targets: Option<usize>,
+    /// Herders each herder senses including itself, n̂ (default: n).
+    #[arg(long)]
+    pub sensed_herders: Option<usize>,
+    /// Which targets a herder senses: nearest (the paper's) or outside-goal (the m̂ nearest
+    /// outside the goal region, topped up from inside; not in the paper).
+    #[arg(long, default_value = "nearest")]
+    pub sensing: String,
+    /// The unbounded plane and the initial disc of radius 60 of `--scenario 10h100t` (default:
+    /// the paper's domain [−L, L]² and the disc of radius L/2).
+    #[arg(long, default_value_t = false)]
+    pub unbounded: bool,
     /// Horizon N_h.
     #[arg(long, default_value_t = 10_000)]
     pub horizon: u64,
@@ -304,12 +319,17 @@ pub fn train_selection(args: &SelectionArgs, driver_mlp: PlainMlp) -> anyhow::Re
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
     fs::create_dir_all(&args.out)?;
-    let base = Scenario::Cooperative2h5t.config();
+    let base = if args.unbounded {
+        Scenario::Large10h100t.config()
+    } else {
+        Scenario::Cooperative2h5t.config()
+    };
     let cfg = EnvConfig {
         herders: args.herders,
         targets: args.targets,
-        m_hat: args.targets,
-        n_hat: args.herders,
+        m_hat: args.sensed_targets.unwrap_or(args.targets),
+        n_hat: args.sensed_herders.unwrap_or(args.herders),
+        sensing: crate::env::Sensing::parse(&args.sensing)?,
         horizon: args.horizon,
         settle_steps: args.settle_steps,
         selection_window: args.nw,

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 use shepherd_sim::{Boundary, InitialCondition, ModelParams};
 
 use crate::error::{EnvError, config};
+use crate::observation::Sensing;
 
 /// Configuration of a shepherding episode with `n` herders and `m` targets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,6 +31,9 @@ pub struct EnvConfig {
     pub herder_ic: InitialCondition,
     /// Law of the targets' initial positions.
     pub target_ic: InitialCondition,
+    /// Which targets a herder senses (default: the paper's `m̂` nearest).
+    #[serde(default)]
+    pub sensing: Sensing,
 }
 
 impl EnvConfig {
@@ -156,6 +160,7 @@ impl Scenario {
             k5: 1.0,
             herder_ic: disc,
             target_ic: disc,
+            sensing: Sensing::Nearest,
         };
         match self {
             Scenario::Driving1h1t => base,

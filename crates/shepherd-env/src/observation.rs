@@ -1,7 +1,65 @@
 //! The target-selection observation (local sensing of `m̂` targets and `n̂ − 1` herders).
 
+use serde::{Deserialize, Serialize};
 use shepherd_sim::sensing::{NearestScratch, PointGrid, nearest_k};
 use shepherd_sim::{State, Vec2};
+
+/// Which `m̂` targets a herder senses for target selection.
+///
+/// ```
+/// use shepherd_env::{SelectionObserver, Sensing};
+/// use shepherd_env::shepherd_sim::{State, Vec2};
+/// let v = Vec2::new;
+/// // Herder at (6, 0); targets 0 and 1 are inside the goal (ρ_G = 5), 2 and 3 outside.
+/// let s = State::at_rest(
+///     vec![v(6.0, 0.0), v(-9.0, 0.0)],
+///     vec![v(4.0, 0.0), v(3.0, 0.0), v(20.0, 0.0), v(0.0, 30.0)],
+/// )
+/// .unwrap();
+/// let (mut obs, mut tg, mut hd) = (vec![vec![]; 2], vec![vec![]; 2], vec![vec![]; 2]);
+/// let mut paper = SelectionObserver::new(2, 2);
+/// paper.observe_all(&s, &mut obs, &mut tg, &mut hd);
+/// assert_eq!(tg[0], vec![0, 1]); // the two nearest, both in the goal
+/// let mut out = SelectionObserver::new(2, 2).with_sensing(Sensing::NearestOutsideGoal, 5.0);
+/// out.observe_all(&s, &mut obs, &mut tg, &mut hd);
+/// assert_eq!(tg[0], vec![2, 3]); // the two nearest outside the goal
+/// let mut three = SelectionObserver::new(3, 2).with_sensing(Sensing::NearestOutsideGoal, 5.0);
+/// three.observe_all(&s, &mut obs, &mut tg, &mut hd);
+/// assert_eq!(tg[0], vec![0, 2, 3]); // topped up with the nearest inside
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Sensing {
+    /// The `m̂` nearest targets, wherever they are (the paper's sensing; the default).
+    #[default]
+    Nearest,
+    /// The `m̂` nearest targets **outside the goal region** (`|T| > ρ_G`), topped up with the
+    /// nearest ones inside when fewer than `m̂` are outside. Not in the paper: a herder whose
+    /// nearest targets are already contained keeps sensing the ones still to be brought in.
+    /// The observation's layout and length are unchanged, so the same networks take it.
+    NearestOutsideGoal,
+}
+
+impl Sensing {
+    /// Parses `nearest` or `outside-goal`.
+    pub fn parse(s: &str) -> Result<Self, crate::EnvError> {
+        match s {
+            "nearest" => Ok(Sensing::Nearest),
+            "outside-goal" => Ok(Sensing::NearestOutsideGoal),
+            _ => Err(crate::error::config(
+                "sensing",
+                format!("unknown sensing '{s}' (expected nearest or outside-goal)"),
+            )),
+        }
+    }
+
+    /// The name [`parse`](Self::parse) accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            Sensing::Nearest => "nearest",
+            Sensing::NearestOutsideGoal => "outside-goal",
+        }
+    }
+}
 
 /// Builds one herder's selection observation: the positions of its `m̂` nearest targets **listed
 /// in ascending global target index** (not distance order), then its own position, then its
@@ -29,8 +87,15 @@ use shepherd_sim::{State, Vec2};
 pub struct SelectionObserver {
     m_hat: usize,
     n_hat: usize,
+    sensing: Sensing,
+    rho_g: f64,
     scratch: NearestScratch,
     grid: PointGrid,
+    /// `NearestOutsideGoal`: the targets outside / inside the goal (global ids, positions) and
+    /// a grid over those inside.
+    split: [(Vec<usize>, Vec<Vec2>); 2],
+    grid_inside: PointGrid,
+    local: Vec<usize>,
 }
 
 /// From this many targets on, [`SelectionObserver::observe_all`] senses through a [`PointGrid`]
@@ -43,9 +108,27 @@ impl SelectionObserver {
         SelectionObserver {
             m_hat,
             n_hat,
+            sensing: Sensing::Nearest,
+            rho_g: 0.0,
             scratch: NearestScratch::default(),
             grid: PointGrid::default(),
+            split: Default::default(),
+            grid_inside: PointGrid::default(),
+            local: Vec::new(),
         }
+    }
+
+    /// Senses targets by `sensing`; `rho_g` is the goal radius that
+    /// [`Sensing::NearestOutsideGoal`] uses (ignored by [`Sensing::Nearest`]).
+    pub fn with_sensing(mut self, sensing: Sensing, rho_g: f64) -> Self {
+        self.sensing = sensing;
+        self.rho_g = rho_g;
+        self
+    }
+
+    /// The sensing rule.
+    pub fn sensing(&self) -> Sensing {
+        self.sensing
     }
 
     /// Observation length `2(n̂ + m̂)`.
@@ -68,16 +151,61 @@ impl SelectionObserver {
         targets: &mut Vec<usize>,
         herders: &mut Vec<usize>,
     ) {
-        let h = state.herders[j];
-        nearest_k(
-            h,
-            &state.targets,
-            self.m_hat,
-            None,
-            &mut self.scratch,
-            targets,
-        );
+        if self.sensing == Sensing::NearestOutsideGoal {
+            self.split_targets(state, false);
+            self.sense_split(state.herders[j], targets, false);
+        } else {
+            nearest_k(
+                state.herders[j],
+                &state.targets,
+                self.m_hat,
+                None,
+                &mut self.scratch,
+                targets,
+            );
+        }
         self.finish(state, j, obs, targets, herders);
+    }
+
+    /// `NearestOutsideGoal`: splits the targets by the goal test (and grids each part).
+    fn split_targets(&mut self, state: &State, use_grid: bool) {
+        for (ids, pos) in self.split.iter_mut() {
+            ids.clear();
+            pos.clear();
+        }
+        for (i, t) in state.targets.iter().enumerate() {
+            let part = &mut self.split[usize::from(t.norm() <= self.rho_g)];
+            part.0.push(i);
+            part.1.push(*t);
+        }
+        if use_grid {
+            self.grid.build(&self.split[0].1);
+            self.grid_inside.build(&self.split[1].1);
+        }
+    }
+
+    /// `NearestOutsideGoal`: the `m̂` nearest outside the goal, topped up from inside.
+    fn sense_split(&mut self, h: Vec2, targets: &mut Vec<usize>, use_grid: bool) {
+        targets.clear();
+        let mut want = self.m_hat;
+        for part in 0..2 {
+            if want == 0 {
+                break;
+            }
+            let (ids, pos) = &self.split[part];
+            let grid = if part == 0 {
+                &mut self.grid
+            } else {
+                &mut self.grid_inside
+            };
+            if use_grid {
+                grid.nearest_k(pos, h, want, None, &mut self.local);
+            } else {
+                nearest_k(h, pos, want, None, &mut self.scratch, &mut self.local);
+            }
+            targets.extend(self.local.iter().map(|&l| ids[l]));
+            want -= self.local.len();
+        }
     }
 
     /// [`observe`](Self::observe) for every herder `j` at once (`obs[j]`, `targets[j]`,
@@ -104,7 +232,10 @@ impl SelectionObserver {
         herders: &mut [Vec<usize>],
     ) {
         let use_grid = state.targets.len() >= GRID_MIN_TARGETS;
-        if use_grid {
+        let split = self.sensing == Sensing::NearestOutsideGoal;
+        if split {
+            self.split_targets(state, use_grid);
+        } else if use_grid {
             self.grid.build(&state.targets);
         }
         let n = state
@@ -114,7 +245,10 @@ impl SelectionObserver {
             .min(targets.len())
             .min(herders.len());
         for j in 0..n {
-            if use_grid {
+            if split {
+                self.sense_split(state.herders[j], &mut targets[j], use_grid);
+                self.finish(state, j, &mut obs[j], &mut targets[j], &mut herders[j]);
+            } else if use_grid {
                 self.grid.nearest_k(
                     &state.targets,
                     state.herders[j],

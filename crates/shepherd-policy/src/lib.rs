@@ -42,6 +42,7 @@ pub use driving_rule::{LocalDrivingRule, Saturation};
 pub use error::PolicyError;
 pub use hierarchical::HierarchicalPolicy;
 pub use selectors::{
-    ClosestToHerder, FarthestFromGoal, P2P, RandomSelector, SelectorKind, Voronoi, selector_by_name,
+    ClosestToHerder, FarthestFromGoal, LocalFarthest, LocalVoronoi, P2P, RandomSelector,
+    SelectorKind, Voronoi, selector_by_name,
 };
 pub use shepherd_env::{DrivingController, HerderView, MlpDriver, MlpSelector, TargetSelector};

@@ -230,6 +230,66 @@ impl TargetSelector for P2P {
     }
 }
 
+/// Farthest from the goal among the **sensed** targets only (the `m̂` nearest that the learned
+/// selector sees, [`HerderView::visible_targets`]): the local counterpart of
+/// [`FarthestFromGoal`], with the paper's local sensing. Prefers sensed targets outside the goal;
+/// when every sensed target is inside, it still picks the farthest of them (like a learned
+/// selector, which must pick one of its `m̂`). Ties: the lowest target index.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LocalFarthest;
+
+impl TargetSelector for LocalFarthest {
+    fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
+        let s = view.state;
+        let mut best: Option<(usize, f64)> = None;
+        for &i in view.visible_targets {
+            let r = s.targets.get(i)?.norm();
+            if best.is_none_or(|(b, br)| r > br || (r == br && i < b)) {
+                best = Some((i, r));
+            }
+        }
+        best.map(|(i, _)| i)
+    }
+}
+
+/// Voronoi with the paper's local sensing: among the **sensed** targets, those nearer to this
+/// herder than to each **sensed** other herder ([`HerderView::visible_herders`]) are its own;
+/// it chases the farthest from the goal of its own targets outside the goal, else of any sensed
+/// target outside the goal, else of any sensed target. Ties: the lowest target index.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LocalVoronoi;
+
+impl TargetSelector for LocalVoronoi {
+    fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
+        let s = view.state;
+        let h = *s.herders.get(view.herder)?;
+        let rho_g = view.params.rho_g;
+        let mine = |i: usize| {
+            let d = (s.targets[i] - h).norm();
+            view.visible_herders.iter().all(|&k| {
+                s.herders
+                    .get(k)
+                    .is_none_or(|o| d <= (s.targets[i] - o).norm())
+            })
+        };
+        let pick = |keep: &dyn Fn(usize) -> bool| {
+            let mut best: Option<(usize, f64)> = None;
+            for &i in view.visible_targets {
+                let Some(t) = s.targets.get(i) else { continue };
+                let r = t.norm();
+                if keep(i) && best.is_none_or(|(b, br)| r > br || (r == br && i < b)) {
+                    best = Some((i, r));
+                }
+            }
+            best.map(|(i, _)| i)
+        };
+        let out = |i: usize| s.targets[i].norm() > rho_g;
+        pick(&|i| out(i) && mine(i))
+            .or_else(|| pick(&out))
+            .or_else(|| pick(&|_| true))
+    }
+}
+
 /// The heuristic selectors by name, for command lines.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SelectorKind {
@@ -243,19 +303,33 @@ pub enum SelectorKind {
     Voronoi,
     /// `p2p`: [`P2P`].
     P2P,
+    /// `local-farthest`: [`LocalFarthest`] (the paper's local sensing).
+    LocalFarthest,
+    /// `local-voronoi`: [`LocalVoronoi`] (the paper's local sensing).
+    LocalVoronoi,
 }
 
 impl SelectorKind {
     /// The valid names, in declaration order.
-    pub const NAMES: &'static [&'static str] = &["farthest", "closest", "random", "voronoi", "p2p"];
+    pub const NAMES: &'static [&'static str] = &[
+        "farthest",
+        "closest",
+        "random",
+        "voronoi",
+        "p2p",
+        "local-farthest",
+        "local-voronoi",
+    ];
 
     /// Every kind, in declaration order.
-    pub const ALL: [SelectorKind; 5] = [
+    pub const ALL: [SelectorKind; 7] = [
         SelectorKind::Farthest,
         SelectorKind::Closest,
         SelectorKind::Random,
         SelectorKind::Voronoi,
         SelectorKind::P2P,
+        SelectorKind::LocalFarthest,
+        SelectorKind::LocalVoronoi,
     ];
 
     /// Parses `farthest|closest|random|voronoi|p2p` (exactly, lower case).
@@ -266,6 +340,8 @@ impl SelectorKind {
             "random" => Ok(SelectorKind::Random),
             "voronoi" => Ok(SelectorKind::Voronoi),
             "p2p" => Ok(SelectorKind::P2P),
+            "local-farthest" => Ok(SelectorKind::LocalFarthest),
+            "local-voronoi" => Ok(SelectorKind::LocalVoronoi),
             _ => Err(PolicyError::UnknownName {
                 kind: "selector",
                 name: s.to_owned(),
@@ -282,6 +358,8 @@ impl SelectorKind {
             SelectorKind::Random => "random",
             SelectorKind::Voronoi => "voronoi",
             SelectorKind::P2P => "p2p",
+            SelectorKind::LocalFarthest => "local-farthest",
+            SelectorKind::LocalVoronoi => "local-voronoi",
         }
     }
 
@@ -293,6 +371,8 @@ impl SelectorKind {
             SelectorKind::Random => Box::new(RandomSelector::new(seed)),
             SelectorKind::Voronoi => Box::new(Voronoi),
             SelectorKind::P2P => Box::new(P2P),
+            SelectorKind::LocalFarthest => Box::new(LocalFarthest),
+            SelectorKind::LocalVoronoi => Box::new(LocalVoronoi),
         }
     }
 }
