@@ -66,6 +66,9 @@ struct Args {
     /// Override the horizon N_h (default: the scenario's).
     #[arg(long)]
     horizon: Option<u64>,
+    /// Radius of the initial disc of herders and targets (default: the scenario's; 10h100t: 60).
+    #[arg(long)]
+    ic_radius: Option<f64>,
     /// Initial positions: radius (r ~ U(0, L/2)) or area (area-uniform disc).
     #[arg(long, default_value = "radius")]
     ic: String,
@@ -108,6 +111,7 @@ struct Summary {
     horizon: u64,
     nw: u64,
     ic: String,
+    ic_radius: Option<f64>,
     sensing: String,
     robust: bool,
     episodes: u64,
@@ -167,8 +171,14 @@ fn main() -> Result<()> {
         other => bail!("unknown --ic '{other}' (radius or area)"),
     };
     for ic in [&mut cfg.herder_ic, &mut cfg.target_ic] {
-        if let InitialCondition::Disc { law: l, .. } = ic {
+        if let InitialCondition::Disc {
+            law: l, radius: r, ..
+        } = ic
+        {
             *l = law;
+            if let Some(radius) = args.ic_radius {
+                *r = radius;
+            }
         }
     }
     let v_max_h = cfg.model.v_max_h;
@@ -271,6 +281,7 @@ fn main() -> Result<()> {
         horizon: cfg.horizon,
         nw: cfg.selection_window,
         ic: args.ic.clone(),
+        ic_radius: args.ic_radius,
         sensing: cfg.sensing.name().into(),
         robust: args.robust,
         episodes: summary.episodes,

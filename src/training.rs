@@ -126,6 +126,23 @@ pub struct SelectionArgs {
     /// reward stays the paper's.
     #[arg(long, default_value_t = 0.0)]
     pub same_target_penalty: f64,
+    /// Reward fed to the learner: global (eq. `reward_nhmt` over all targets, shared by every
+    /// herder: the paper's) or sensed (each herder's sum over the m̂ targets it sensed when it
+    /// chose; the same as global when m̂ = m; not in the paper).
+    #[arg(long, default_value = "global")]
+    pub reward: String,
+    /// Evaluate with this many herders (default: the training n).
+    #[arg(long)]
+    pub eval_herders: Option<usize>,
+    /// Evaluate with this many targets (default: the training m).
+    #[arg(long)]
+    pub eval_targets: Option<usize>,
+    /// Evaluate from an initial disc of this radius (default: the training one).
+    #[arg(long)]
+    pub eval_ic_radius: Option<f64>,
+    /// Evaluate with this horizon (default: the training N_h).
+    #[arg(long)]
+    pub eval_horizon: Option<u64>,
     /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
     #[arg(long, default_value_t = false)]
     pub save_every_eval: bool,
@@ -435,9 +452,25 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     let mut successes = 0u64;
     let mut best: Option<BestNetwork> = None;
     let mut evals: Vec<(u64, f64, f64, Option<f64>)> = Vec::new();
-    let eval_cfg = EnvConfig {
+    let mut eval_cfg = EnvConfig {
         selection_window: 1,
+        herders: args.eval_herders.unwrap_or(cfg.herders),
+        targets: args.eval_targets.unwrap_or(cfg.targets),
+        horizon: args.eval_horizon.unwrap_or(cfg.horizon),
         ..cfg
+    };
+    if let Some(radius) = args.eval_ic_radius {
+        for ic in [&mut eval_cfg.herder_ic, &mut eval_cfg.target_ic] {
+            if let crate::sim::InitialCondition::Disc { radius: r, .. } = ic {
+                *r = radius;
+            }
+        }
+    }
+    eval_cfg.validate()?;
+    let sensed_reward = match args.reward.as_str() {
+        "global" => false,
+        "sensed" => true,
+        other => anyhow::bail!("unknown --reward '{other}' (global or sensed)"),
     };
     for ep in 0..args.episodes {
         if args
@@ -462,9 +495,14 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             }
             let k0 = env.info().step;
             let s = env.step(&actions)?;
-            let shaped = same_target_shaping(s.reward, penalty, env.choices(), s.info.step - k0);
             let next_obs = scaled(s.obs);
             for (j, o) in obs.iter().enumerate() {
+                let r = if sensed_reward {
+                    s.sensed_rewards[j]
+                } else {
+                    s.reward
+                };
+                let shaped = same_target_shaping(r, penalty, env.choices(), s.info.step - k0);
                 agent.observe(Transition {
                     obs: o.clone(),
                     action: actions[j],

@@ -70,11 +70,24 @@ pub struct HerderView<'a> {
 pub trait TargetSelector: Send {
     /// The global index of the target to pursue, or `None` for nothing (the herder idles).
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize>;
+
+    /// Every herder's choice at once: `out[j] = select(&views[j])`, where all views are of the
+    /// same state. The default queries [`select`](Self::select) once per view, in order;
+    /// selectors whose per-herder work can be shared (P2P's sectors) override it, with the same
+    /// result.
+    fn select_all(&mut self, views: &[HerderView<'_>], out: &mut [Option<usize>]) {
+        for (v, o) in views.iter().zip(out.iter_mut()) {
+            *o = self.select(v);
+        }
+    }
 }
 
 impl<S: TargetSelector + ?Sized> TargetSelector for Box<S> {
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         (**self).select(view)
+    }
+    fn select_all(&mut self, views: &[HerderView<'_>], out: &mut [Option<usize>]) {
+        (**self).select_all(views, out)
     }
 }
 

@@ -35,6 +35,11 @@ pub struct MultiStep {
     pub obs: Vec<Vec<f32>>,
     /// The global reward summed over the selection window (shared by all herders).
     pub reward: f64,
+    /// Per herder, eq. `reward_nhmt` restricted to the `m̂` targets that herder sensed when it
+    /// chose (`−k5 Σ_{i sensed} ReLU(|T_i| − ρ_G)`), summed over the window. Equal to `reward`
+    /// for every herder when each senses all targets (`m̂ = m`, as in the paper's training);
+    /// with `m̂ < m` it is the herder's local share of the task (not in the paper).
+    pub sensed_rewards: Vec<f64>,
     /// All targets stayed in the goal for `N_t` steps (success).
     pub terminated: bool,
     /// The horizon `N_h` ran out first.
@@ -284,8 +289,17 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         }
         let choices = self.choices.clone();
         let mut reward = 0.0;
+        let mut sensed_rewards = vec![0.0; self.cfg.herders];
         for _ in 0..self.cfg.selection_window {
             reward += self.advance(&choices)?;
+            let rho_g = self.sim.params().rho_g;
+            for (r, vis) in sensed_rewards.iter_mut().zip(&self.visible_targets) {
+                *r -= self.cfg.k5
+                    * vis
+                        .iter()
+                        .map(|&i| (self.state.targets[i].norm() - rho_g).max(0.0))
+                        .sum::<f64>();
+            }
             if self.needs_reset {
                 break;
             }
@@ -294,6 +308,7 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         Ok(MultiStep {
             obs: self.obs.clone(),
             reward,
+            sensed_rewards,
             terminated: self.terminated(),
             truncated: self.needs_reset && !self.terminated(),
             info: self.info(),
@@ -359,17 +374,17 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             if self.k.is_multiple_of(self.cfg.selection_window) {
                 self.refresh_observations();
                 let params = *self.sim.params();
-                for (j, c) in choices.iter_mut().enumerate() {
-                    let view = HerderView {
+                let views: Vec<HerderView<'_>> = (0..self.cfg.herders)
+                    .map(|j| HerderView {
                         herder: j,
                         state: &self.state,
                         params: &params,
                         obs: &self.obs[j],
                         visible_targets: &self.visible_targets[j],
                         visible_herders: &self.visible_herders[j],
-                    };
-                    *c = selector.select(&view);
-                }
+                    })
+                    .collect();
+                selector.select_all(&views, &mut choices);
             }
             self.advance(&choices)?;
         }

@@ -228,6 +228,103 @@ impl TargetSelector for P2P {
             in_sector(&s.herders, j, direction(s.targets[i]))
         })
     }
+
+    /// All herders in `O(n log n + m log n)`: each target outside the goal is given to its
+    /// sector's owner once (found by binary search over the herders' angles, then the exact
+    /// cosine test of [`select`](Self::select) among the angular neighbours), and each herder
+    /// keeps the farthest of its own. Same result as `select` per herder (proptested).
+    fn select_all(&mut self, views: &[HerderView<'_>], out: &mut [Option<usize>]) {
+        let Some(v0) = views.first() else {
+            return;
+        };
+        let s = v0.state;
+        let rho_g = v0.params.rho_g;
+        let owners = SectorOwners::new(&s.herders);
+        let mut best: Vec<Option<(usize, f64)>> = vec![None; s.herders.len()];
+        for (i, t) in s.targets.iter().enumerate() {
+            let r = t.norm();
+            if r > rho_g
+                && let Some(k) = owners.owner(direction(*t))
+                && best[k].is_none_or(|(_, b)| r > b)
+            {
+                best[k] = Some((i, r));
+            }
+        }
+        for (v, o) in views.iter().zip(out.iter_mut()) {
+            *o = best.get(v.herder).copied().flatten().map(|(i, _)| i);
+        }
+    }
+}
+
+/// The owner of a direction among the P2P sectors: the herder whose direction has the largest
+/// cosine with it (ties: the lowest index), as [`in_sector`] decides, found in `O(log n)`.
+struct SectorOwners {
+    dirs: Vec<Vec2>,
+    /// `(angle, herder)` sorted by angle, then index.
+    by_angle: Vec<(f64, usize)>,
+}
+
+impl SectorOwners {
+    /// Herders closer in angle than this to an angular neighbour are compared too, so rounding
+    /// in `atan2` can never hide the herder with the largest cosine.
+    const ANGLE_SLACK: f64 = 1e-6;
+
+    fn new(herders: &[Vec2]) -> Self {
+        let dirs: Vec<Vec2> = herders.iter().map(|h| direction(*h)).collect();
+        let mut by_angle: Vec<(f64, usize)> = dirs
+            .iter()
+            .enumerate()
+            .map(|(k, d)| (d.y.atan2(d.x), k))
+            .collect();
+        by_angle.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        SectorOwners { dirs, by_angle }
+    }
+
+    fn owner(&self, t: Vec2) -> Option<usize> {
+        let n = self.by_angle.len();
+        if n == 0 {
+            return None;
+        }
+        let better = |k: usize, best: Option<(usize, f64)>| {
+            let c = self.dirs[k].dot(&t);
+            match best {
+                Some((b, bc)) if !(c > bc || (c == bc && k < b)) => best,
+                _ => Some((k, c)),
+            }
+        };
+        let mut best = None;
+        if n <= 8 || !(t.x.is_finite() && t.y.is_finite()) {
+            for k in 0..n {
+                best = better(k, best);
+            }
+            return best.map(|(k, _)| k);
+        }
+        let theta = t.y.atan2(t.x);
+        let p = self.by_angle.partition_point(|&(a, _)| a < theta);
+        // The angular neighbours on either side (cyclically), and every herder within the slack
+        // of each of them.
+        let ang = |q: usize| self.by_angle[q % n].0;
+        let close = |a: f64, b: f64| {
+            let d = (a - b).abs();
+            d.min(std::f64::consts::TAU - d) <= Self::ANGLE_SLACK
+        };
+        let lower = (p + n - 1) % n;
+        let upper = p % n;
+        let mut seen = 0;
+        for (start, step) in [(lower, n - 1), (upper, 1)] {
+            let a0 = ang(start);
+            let mut q = start;
+            loop {
+                best = better(self.by_angle[q].1, best);
+                seen += 1;
+                q = (q + step) % n;
+                if seen >= n || !close(ang(q), a0) {
+                    break;
+                }
+            }
+        }
+        best.map(|(k, _)| k)
+    }
 }
 
 /// Farthest from the goal among the **sensed** targets only (the `m̂` nearest that the learned

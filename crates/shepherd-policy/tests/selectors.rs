@@ -417,3 +417,44 @@ fn unknown_selector_name_lists_the_valid_ones() {
     assert!(msg.contains("'P2P'"), "{msg}");
     assert!(selector_by_name("", 0).is_err());
 }
+
+proptest! {
+    /// The batched P2P (`select_all`, binary search over angles) equals `select` per herder,
+    /// also with many herders, herders on one ray (equal angles) and targets on herders' rays.
+    #[test]
+    fn p2p_select_all_equals_select_per_herder(
+        hs in prop::collection::vec((-50.0f64..50.0, -50.0f64..50.0), 1..40),
+        rays in prop::collection::vec((0usize..40, 0.5f64..3.0), 0..8),
+        ts in prop::collection::vec((-60.0f64..60.0, -60.0f64..60.0), 1..60),
+        on_rays in prop::collection::vec((0usize..40, 6.0f64..60.0), 0..8),
+    ) {
+        let mut herders: Vec<(f64, f64)> = hs.clone();
+        for &(k, f) in &rays {
+            let (x, y) = hs[k % hs.len()];
+            herders.push((x * f, y * f)); // the same angle as herder k
+        }
+        let mut targets = ts.clone();
+        for &(k, r) in &on_rays {
+            let (x, y) = herders[k % herders.len()];
+            let n = (x * x + y * y).sqrt().max(1e-9);
+            targets.push((x / n * r, y / n * r));
+        }
+        let s = state(&herders, &targets);
+        let params = ModelParams::default();
+        let views: Vec<HerderView<'_>> = (0..herders.len())
+            .map(|j| HerderView {
+                herder: j,
+                state: &s,
+                params: &params,
+                obs: &[],
+                visible_targets: &[],
+                visible_herders: &[],
+            })
+            .collect();
+        let mut all = vec![Some(usize::MAX); herders.len()];
+        P2P.select_all(&views, &mut all);
+        for (j, got) in all.iter().enumerate() {
+            prop_assert_eq!(*got, pick(&mut P2P, &s, j), "herder {}", j);
+        }
+    }
+}
