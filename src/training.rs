@@ -91,7 +91,11 @@ pub struct SelectionArgs {
     /// Minimum replay size before learning.
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: usize,
-    /// Gradient steps per decision (per herder's transition).
+    /// Train every this many observed transitions (one per herder per decision; 1 = after each).
+    /// With many herders, `--train-freq n` keeps one training round per decision.
+    #[arg(long, default_value_t = 1)]
+    pub train_freq: usize,
+    /// Gradient steps per training round.
     #[arg(long, default_value_t = 1)]
     pub gradient_steps: usize,
     /// Synchronise the target network every C episodes.
@@ -396,7 +400,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         learning_starts: args.learning_starts,
         batch_size: args.batch_size,
         gamma: args.gamma,
-        train_freq: 1,
+        train_freq: args.train_freq,
         gradient_steps: args.gradient_steps,
         exploration: Exploration::Exponential {
             initial: args.exploration_initial,
