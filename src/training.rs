@@ -132,7 +132,8 @@ pub struct SelectionArgs {
     pub same_target_penalty: f64,
     /// Reward fed to the learner: global (eq. `reward_nhmt` over all targets, shared by every
     /// herder: the paper's) or sensed (each herder's sum over the m̂ targets it sensed when it
-    /// chose; the same as global when m̂ = m; not in the paper).
+    /// chose; the same as global when m̂ = m; not in the paper). With sensed, the
+    /// `--same-target-penalty` falls on each herder whose own target another herder also pursues.
     #[arg(long, default_value = "global")]
     pub reward: String,
     /// Evaluate with this many herders (default: the training n).
@@ -322,6 +323,37 @@ pub fn same_target_shaping(
     }
 }
 
+/// The `--same-target-penalty` shaping of herder `j`'s own window reward (used with
+/// `--reward sensed`): `reward` minus `penalty` per step of the window if another herder pursues
+/// the same target as `j`. With two herders it is [`same_target_shaping`] for each of them.
+///
+/// ```
+/// use shepherd_rl::training::own_target_shaping;
+/// let c = [Some(4), Some(4), Some(1)];
+/// assert_eq!(own_target_shaping(-50.0, 2.0, &c, 0, 10), -70.0);
+/// assert_eq!(own_target_shaping(-50.0, 2.0, &c, 2, 10), -50.0);
+/// assert_eq!(own_target_shaping(-50.0, 2.0, &[None, None], 0, 10), -50.0);
+/// ```
+pub fn own_target_shaping(
+    reward: f64,
+    penalty: f64,
+    choices: &[Option<usize>],
+    j: usize,
+    steps: u64,
+) -> f64 {
+    let shared = choices.get(j).copied().flatten().is_some_and(|t| {
+        choices
+            .iter()
+            .enumerate()
+            .any(|(k, c)| k != j && *c == Some(t))
+    });
+    if shared && penalty != 0.0 {
+        reward - penalty * steps as f64
+    } else {
+        reward
+    }
+}
+
 /// What one training run did.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelectionRun {
@@ -501,12 +533,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             let s = env.step(&actions)?;
             let next_obs = scaled(s.obs);
             for (j, o) in obs.iter().enumerate() {
-                let r = if sensed_reward {
-                    s.sensed_rewards[j]
+                let steps = s.info.step - k0;
+                let shaped = if sensed_reward {
+                    own_target_shaping(s.sensed_rewards[j], penalty, env.choices(), j, steps)
                 } else {
-                    s.reward
+                    same_target_shaping(s.reward, penalty, env.choices(), steps)
                 };
-                let shaped = same_target_shaping(r, penalty, env.choices(), s.info.step - k0);
                 agent.observe(Transition {
                     obs: o.clone(),
                     action: actions[j],
