@@ -26,8 +26,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, TargetSelector,
-    ValidationConfig, ValidationSummary, validate,
+    DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
+    ShepherdingEnv, TargetSelector, ValidationConfig, ValidationSummary, episode_rng, validate,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
 use shepherd_rl::policy::{LocalDrivingRule, P2P, pretrained};
@@ -101,6 +101,8 @@ fn main() -> Result<()> {
         make: Result<Make, String>,
         /// Large-scale rows: the tag of their Fig. 6 files.
         fig6: Option<&'static str>,
+        /// Which targets each herder senses.
+        sensing: Sensing,
     }
     let missing = |e: &dyn std::fmt::Display| e.to_string();
     let mut specs: Vec<Spec> = Vec::new();
@@ -132,6 +134,7 @@ fn main() -> Result<()> {
         scenario: Scenario::Driving1h1t,
         robust: false,
         fig6: None,
+        sensing: Sensing::Nearest,
         make: drv.clone().map(&first),
     });
     specs.push(Spec {
@@ -140,6 +143,7 @@ fn main() -> Result<()> {
         scenario: Scenario::Selection1h5t,
         robust: false,
         fig6: None,
+        sensing: Sensing::Nearest,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -150,6 +154,7 @@ fn main() -> Result<()> {
         scenario: Scenario::Cooperative2h5t,
         robust: false,
         fig6: None,
+        sensing: Sensing::Nearest,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -172,6 +177,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Cooperative2h5t,
             robust,
             fig6: None,
+            sensing: Sensing::Nearest,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -183,6 +189,7 @@ fn main() -> Result<()> {
         scenario: Scenario::Cooperative2h5t,
         robust: false,
         fig6: None,
+        sensing: Sensing::Nearest,
         make: Ok(Box::new(|_| {
             (
                 Box::new(P2P) as Box<dyn TargetSelector>,
@@ -196,6 +203,7 @@ fn main() -> Result<()> {
         scenario: Scenario::Cooperative2h5t,
         robust: false,
         fig6: None,
+        sensing: Sensing::Nearest,
         make: drv.clone().map(|d| {
             let d = d.clone();
             Box::new(move |_: u64| (Box::new(P2P) as Box<dyn TargetSelector>, net_driver(&d)))
@@ -211,6 +219,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Driving1h1t,
             robust: false,
             fig6: None,
+            sensing: Sensing::Nearest,
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
@@ -219,6 +228,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Cooperative2h5t,
             robust: false,
             fig6: None,
+            sensing: Sensing::Nearest,
             make: hlc
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -229,6 +239,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Cooperative2h5t,
             robust: false,
             fig6: None,
+            sensing: Sensing::Nearest,
             make: hlc
                 .clone()
                 .and_then(|s| llc.clone().map(|d| with_sel(s, 2, d))),
@@ -247,6 +258,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Large10h100t,
             robust: false,
             fig6: Some("learned"),
+            sensing: Sensing::Nearest,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -257,6 +269,7 @@ fn main() -> Result<()> {
             scenario: Scenario::Large10h100t,
             robust: false,
             fig6: Some("p2p"),
+            sensing: Sensing::Nearest,
             make: Ok(Box::new(|_| {
                 (
                     Box::new(P2P) as Box<dyn TargetSelector>,
@@ -270,6 +283,7 @@ fn main() -> Result<()> {
     let mut radii_done = false;
     for spec in &specs {
         let mut cfg: EnvConfig = spec.scenario.config();
+        cfg.sensing = spec.sensing;
         let row = match &spec.make {
             Err(e) => Row {
                 row: spec.name.into(),
@@ -300,8 +314,8 @@ fn main() -> Result<()> {
                     seed: args.seed,
                     robust: spec.robust.then_some(0.1),
                     threads: args.threads,
-                    capture_every: capture.then_some(if spec.fig6.is_some() { 20 } else { 5 }),
-                    capture_episodes: if capture { 1 } else { 0 },
+                    capture_every: capture.then_some(5),
+                    capture_episodes: if capture && spec.fig6.is_none() { 1 } else { 0 },
                 };
                 let bar = ProgressBar::new(episodes);
                 bar.set_style(ProgressStyle::with_template(&format!(
@@ -310,19 +324,31 @@ fn main() -> Result<()> {
                 ))?);
                 let s: ValidationSummary = validate(&cfg, &v, make, || bar.inc(1))?;
                 bar.finish_and_clear();
-                if let Some(t) = s.records.first().and_then(|r| r.trajectory.as_ref()) {
-                    if let Some(tag) = spec.fig6 {
-                        fig6(tag, t, &cfg, &args.out);
-                    } else {
-                        figures(spec.scenario, t, &cfg, &args.out)?;
+                if let Some(tag) = spec.fig6 {
+                    // Fig. 6 shows the first successful episode (episode 0 if none succeeded),
+                    // rerun alone on its own stream (seed, i) with its trajectory captured.
+                    let i = s.records.iter().position(|r| r.success).unwrap_or(0) as u64;
+                    let (mut selector, driver) = make(i);
+                    let mut env = ShepherdingEnv::new(cfg, driver)?;
+                    env.capture_trajectory(Some(20));
+                    env.reset_with(episode_rng(args.seed, i), None)?;
+                    let rec = env.run_episode(&mut selector, i)?;
+                    if let Some(t) = rec.trajectory.as_ref() {
+                        fig6(tag, i, rec.success, t, &cfg, &args.out);
                     }
+                } else if let Some(t) = s.records.first().and_then(|r| r.trajectory.as_ref()) {
+                    figures(spec.scenario, t, &cfg, &args.out)?;
                     radii_done |= spec.scenario == Scenario::Cooperative2h5t;
                 }
+                // τ* is a mean over successes: "–" when there is none.
+                let tau = if s.successes > 0 {
+                    format!("{:.0} ± {:.0}", s.settling_time_mean, s.settling_time_std)
+                } else {
+                    "–".into()
+                };
                 let ours = format!(
-                    "{:.1} %, {:.0} ± {:.0}{}",
+                    "{:.1} %, {tau}{}",
                     100.0 * s.success_rate,
-                    s.settling_time_mean,
-                    s.settling_time_std,
                     s.cm.map_or(String::new(), |c| format!(", CM {c:.2}"))
                 );
                 eprintln!("{:<48} {ours}  ({:.1} s)", spec.name, s.wall_s);
@@ -430,7 +456,18 @@ fn figures(
 
 /// Fig. 6 for one large-scale episode: (a) initial and (b) final positions with the goal region,
 /// (c) the targets' radii, mean line and ± std band, with ρ_G.
-fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std::path::Path) {
+fn fig6(
+    tag: &str,
+    episode: u64,
+    success: bool,
+    t: &shepherd_rl::env::Trajectory,
+    cfg: &EnvConfig,
+    out: &std::path::Path,
+) {
+    let label = format!(
+        "episode {episode}{}",
+        if success { "" } else { ", not successful" }
+    );
     let rho = cfg.model.rho_g;
     let circle = goal_circle(rho);
     let (Some(first), Some(last)) = (t.steps.first(), t.steps.last()) else {
@@ -443,7 +480,7 @@ fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std:
     let mut results = Vec::new();
     for (panel, what, f, k) in frames {
         let mut fig = Figure::new(
-            format!("10h100t ({tag}), episode 0: {what} positions (step {k})"),
+            format!("10h100t ({tag}), {label}: {what} positions (step {k})"),
             "x",
             "y",
         );
@@ -484,7 +521,7 @@ fn fig6(tag: &str, t: &shepherd_rl::env::Trajectory, cfg: &EnvConfig, out: &std:
     g.thin = true;
     results.push(
         Figure::new(
-            format!("10h100t ({tag}), episode 0: targets' radii"),
+            format!("10h100t ({tag}), {label}: targets' radii"),
             "Steps",
             "Targets' radii",
         )

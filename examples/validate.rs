@@ -26,8 +26,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, TargetSelector,
-    ValidationConfig, validate,
+    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, TargetOrder,
+    TargetSelector, ValidationConfig, validate,
 };
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
 use shepherd_rl::sim::{InitialCondition, RadiusLaw};
@@ -76,6 +76,10 @@ struct Args {
     /// nearest outside the goal region, topped up from inside; not in the paper).
     #[arg(long, default_value = "nearest")]
     sensing: String,
+    /// Order of the sensed targets in the observation: index (the paper's) or farthest-first
+    /// (descending distance from the goal; not in the paper; for networks trained with it).
+    #[arg(long, default_value = "index")]
+    target_order: String,
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -113,6 +117,7 @@ struct Summary {
     ic: String,
     ic_radius: Option<f64>,
     sensing: String,
+    target_order: String,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -162,6 +167,7 @@ fn main() -> Result<()> {
     }
     cfg.selection_window = args.nw;
     cfg.sensing = Sensing::parse(&args.sensing)?;
+    cfg.target_order = TargetOrder::parse(&args.target_order)?;
     if let Some(h) = args.horizon {
         cfg.horizon = h;
     }
@@ -283,6 +289,7 @@ fn main() -> Result<()> {
         ic: args.ic.clone(),
         ic_radius: args.ic_radius,
         sensing: cfg.sensing.name().into(),
+        target_order: cfg.target_order.name().into(),
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,

@@ -47,6 +47,10 @@ pub struct SelectionArgs {
     /// outside the goal region, topped up from inside; not in the paper).
     #[arg(long, default_value = "nearest")]
     pub sensing: String,
+    /// Order of the sensed targets in the observation: index (the paper's) or farthest-first
+    /// (descending distance from the goal; not in the paper).
+    #[arg(long, default_value = "index")]
+    pub target_order: String,
     /// The unbounded plane and the initial disc of radius 60 of `--scenario 10h100t` (default:
     /// the paper's domain [−L, L]² and the disc of radius L/2).
     #[arg(long, default_value_t = false)]
@@ -383,6 +387,7 @@ pub fn train_selection(args: &SelectionArgs, driver_mlp: PlainMlp) -> anyhow::Re
         m_hat: args.sensed_targets.unwrap_or(args.targets),
         n_hat: args.sensed_herders.unwrap_or(args.herders),
         sensing: crate::env::Sensing::parse(&args.sensing)?,
+        target_order: crate::env::TargetOrder::parse(&args.target_order)?,
         horizon: args.horizon,
         settle_steps: args.settle_steps,
         selection_window: args.nw,

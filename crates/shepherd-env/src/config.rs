@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use shepherd_sim::{Boundary, InitialCondition, ModelParams};
 
 use crate::error::{EnvError, config};
-use crate::observation::Sensing;
+use crate::observation::{Sensing, TargetOrder};
 
 /// Configuration of a shepherding episode with `n` herders and `m` targets.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -34,6 +34,9 @@ pub struct EnvConfig {
     /// Which targets a herder senses (default: the paper's `m̂` nearest).
     #[serde(default)]
     pub sensing: Sensing,
+    /// In which order the sensed targets are listed (default: ascending index, the paper's).
+    #[serde(default)]
+    pub target_order: TargetOrder,
 }
 
 impl EnvConfig {
@@ -161,6 +164,7 @@ impl Scenario {
             herder_ic: disc,
             target_ic: disc,
             sensing: Sensing::Nearest,
+            target_order: TargetOrder::Index,
         };
         match self {
             Scenario::Driving1h1t => base,

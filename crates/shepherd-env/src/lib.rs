@@ -36,7 +36,7 @@ pub use cooperation::CooperationTracker;
 pub use driving::{DrivingConfig, DrivingEnv, DrivingStep};
 pub use error::EnvError;
 pub use learned::{MlpDriver, MlpSelector, driving_observation};
-pub use observation::{SelectionObserver, Sensing};
+pub use observation::{SelectionObserver, Sensing, TargetOrder};
 pub use record::{EpisodeRecord, Trajectory};
 pub use reward::DrivingReward;
 pub use rng::{episode_rng, stream};

@@ -4,6 +4,52 @@ use serde::{Deserialize, Serialize};
 use shepherd_sim::sensing::{NearestScratch, PointGrid, nearest_k};
 use shepherd_sim::{State, Vec2};
 
+/// In which order the sensed targets are listed in the observation (and so which action
+/// index means which target).
+///
+/// ```
+/// use shepherd_env::{SelectionObserver, TargetOrder};
+/// use shepherd_env::shepherd_sim::{State, Vec2};
+/// let v = Vec2::new;
+/// let s = State::at_rest(vec![v(0.0, 0.0)], vec![v(1.0, 0.0), v(9.0, 0.0), v(4.0, 0.0)]).unwrap();
+/// let (mut obs, mut tg, mut hd) = (Vec::new(), Vec::new(), Vec::new());
+/// SelectionObserver::new(3, 1).observe(&s, 0, &mut obs, &mut tg, &mut hd);
+/// assert_eq!(tg, vec![0, 1, 2]); // the paper's: ascending index
+/// let mut o = SelectionObserver::new(3, 1).with_order(TargetOrder::FarthestFromGoalFirst);
+/// o.observe(&s, 0, &mut obs, &mut tg, &mut hd);
+/// assert_eq!(tg, vec![1, 2, 0]);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum TargetOrder {
+    /// Ascending global target index (the default; what the shipped networks were trained on).
+    #[default]
+    Index,
+    /// Descending distance from the goal (ties: ascending index). Not in the paper.
+    FarthestFromGoalFirst,
+}
+
+impl TargetOrder {
+    /// Parses `index` or `farthest-first`.
+    pub fn parse(s: &str) -> Result<Self, crate::EnvError> {
+        match s {
+            "index" => Ok(TargetOrder::Index),
+            "farthest-first" => Ok(TargetOrder::FarthestFromGoalFirst),
+            _ => Err(crate::error::config(
+                "target_order",
+                format!("unknown target order '{s}' (expected index or farthest-first)"),
+            )),
+        }
+    }
+
+    /// The name [`parse`](Self::parse) accepts.
+    pub fn name(self) -> &'static str {
+        match self {
+            TargetOrder::Index => "index",
+            TargetOrder::FarthestFromGoalFirst => "farthest-first",
+        }
+    }
+}
+
 /// Which `m̂` targets a herder senses for target selection.
 ///
 /// ```
@@ -37,7 +83,16 @@ pub enum Sensing {
     /// nearest targets are already contained keeps sensing the ones still to be brought in.
     /// The observation's layout and length are unchanged, so the same networks take it.
     NearestOutsideGoal,
+    /// Like [`NearestOutsideGoal`](Self::NearestOutsideGoal), but among the
+    /// [`OWN_CANDIDATES`] nearest targets outside the goal those at least as near to this herder
+    /// as to its nearest other herder come first (a local Voronoi cell); topped up with the
+    /// other candidates, then with targets inside the goal. Not in the paper.
+    NearestOwnOutsideGoal,
 }
+
+/// How many of the nearest targets outside the goal [`Sensing::NearestOwnOutsideGoal`] sorts
+/// into the herder's own and the others'.
+pub const OWN_CANDIDATES: usize = 16;
 
 impl Sensing {
     /// Parses `nearest` or `outside-goal`.
@@ -45,9 +100,12 @@ impl Sensing {
         match s {
             "nearest" => Ok(Sensing::Nearest),
             "outside-goal" => Ok(Sensing::NearestOutsideGoal),
+            "own-outside-goal" => Ok(Sensing::NearestOwnOutsideGoal),
             _ => Err(crate::error::config(
                 "sensing",
-                format!("unknown sensing '{s}' (expected nearest or outside-goal)"),
+                format!(
+                    "unknown sensing '{s}' (expected nearest, outside-goal or own-outside-goal)"
+                ),
             )),
         }
     }
@@ -57,6 +115,7 @@ impl Sensing {
         match self {
             Sensing::Nearest => "nearest",
             Sensing::NearestOutsideGoal => "outside-goal",
+            Sensing::NearestOwnOutsideGoal => "own-outside-goal",
         }
     }
 }
@@ -88,6 +147,7 @@ pub struct SelectionObserver {
     m_hat: usize,
     n_hat: usize,
     sensing: Sensing,
+    order: TargetOrder,
     rho_g: f64,
     scratch: NearestScratch,
     grid: PointGrid,
@@ -109,6 +169,7 @@ impl SelectionObserver {
             m_hat,
             n_hat,
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             rho_g: 0.0,
             scratch: NearestScratch::default(),
             grid: PointGrid::default(),
@@ -123,6 +184,12 @@ impl SelectionObserver {
     pub fn with_sensing(mut self, sensing: Sensing, rho_g: f64) -> Self {
         self.sensing = sensing;
         self.rho_g = rho_g;
+        self
+    }
+
+    /// Lists the sensed targets in `order`.
+    pub fn with_order(mut self, order: TargetOrder) -> Self {
+        self.order = order;
         self
     }
 
@@ -151,9 +218,10 @@ impl SelectionObserver {
         targets: &mut Vec<usize>,
         herders: &mut Vec<usize>,
     ) {
-        if self.sensing == Sensing::NearestOutsideGoal {
+        if self.sensing != Sensing::Nearest {
             self.split_targets(state, false);
-            self.sense_split(state.herders[j], targets, false);
+            let other = self.other_herder(state, j);
+            self.sense_split(state.herders[j], other, targets, false);
         } else {
             nearest_k(
                 state.herders[j],
@@ -184,8 +252,32 @@ impl SelectionObserver {
         }
     }
 
-    /// `NearestOutsideGoal`: the `m̂` nearest outside the goal, topped up from inside.
-    fn sense_split(&mut self, h: Vec2, targets: &mut Vec<usize>, use_grid: bool) {
+    /// `NearestOwnOutsideGoal`: the nearest other herder's position (ties: lowest index).
+    fn other_herder(&self, state: &State, j: usize) -> Option<Vec2> {
+        if self.sensing != Sensing::NearestOwnOutsideGoal {
+            return None;
+        }
+        let h = state.herders[j];
+        let mut best: Option<(f64, Vec2)> = None;
+        for (k, o) in state.herders.iter().enumerate() {
+            let d = (o - h).norm_squared();
+            if k != j && best.is_none_or(|(b, _)| d < b) {
+                best = Some((d, *o));
+            }
+        }
+        best.map(|(_, o)| o)
+    }
+
+    /// `NearestOutsideGoal`: the `m̂` nearest outside the goal, topped up from inside;
+    /// `NearestOwnOutsideGoal` (`other` = the nearest other herder): the own ones among the
+    /// [`OWN_CANDIDATES`] nearest outside first.
+    fn sense_split(
+        &mut self,
+        h: Vec2,
+        other: Option<Vec2>,
+        targets: &mut Vec<usize>,
+        use_grid: bool,
+    ) {
         targets.clear();
         let mut want = self.m_hat;
         for part in 0..2 {
@@ -198,10 +290,20 @@ impl SelectionObserver {
             } else {
                 &mut self.grid_inside
             };
+            let k = match other {
+                Some(_) if part == 0 => want.max(OWN_CANDIDATES),
+                _ => want,
+            };
             if use_grid {
-                grid.nearest_k(pos, h, want, None, &mut self.local);
+                grid.nearest_k(pos, h, k, None, &mut self.local);
             } else {
-                nearest_k(h, pos, want, None, &mut self.scratch, &mut self.local);
+                nearest_k(h, pos, k, None, &mut self.scratch, &mut self.local);
+            }
+            if let (Some(o), 0) = (other, part) {
+                // Stable: own candidates first, each group nearest first.
+                self.local
+                    .sort_by_key(|&l| (pos[l] - h).norm() > (pos[l] - o).norm());
+                self.local.truncate(want);
             }
             targets.extend(self.local.iter().map(|&l| ids[l]));
             want -= self.local.len();
@@ -232,7 +334,7 @@ impl SelectionObserver {
         herders: &mut [Vec<usize>],
     ) {
         let use_grid = state.targets.len() >= GRID_MIN_TARGETS;
-        let split = self.sensing == Sensing::NearestOutsideGoal;
+        let split = self.sensing != Sensing::Nearest;
         if split {
             self.split_targets(state, use_grid);
         } else if use_grid {
@@ -246,7 +348,8 @@ impl SelectionObserver {
             .min(herders.len());
         for j in 0..n {
             if split {
-                self.sense_split(state.herders[j], &mut targets[j], use_grid);
+                let other = self.other_herder(state, j);
+                self.sense_split(state.herders[j], other, &mut targets[j], use_grid);
                 self.finish(state, j, &mut obs[j], &mut targets[j], &mut herders[j]);
             } else if use_grid {
                 self.grid.nearest_k(
@@ -273,7 +376,13 @@ impl SelectionObserver {
         herders: &mut Vec<usize>,
     ) {
         let h = state.herders[j];
-        targets.sort_unstable();
+        match self.order {
+            TargetOrder::Index => targets.sort_unstable(),
+            TargetOrder::FarthestFromGoalFirst => targets.sort_unstable_by(|&a, &b| {
+                let (ra, rb) = (state.targets[a].norm(), state.targets[b].norm());
+                rb.total_cmp(&ra).then(a.cmp(&b))
+            }),
+        }
         nearest_k(
             h,
             &state.herders,

@@ -115,7 +115,8 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             rng: ChaCha8Rng::seed_from_u64(0),
             driver,
             observer: SelectionObserver::new(cfg.m_hat, cfg.n_hat)
-                .with_sensing(cfg.sensing, cfg.model.rho_g),
+                .with_sensing(cfg.sensing, cfg.model.rho_g)
+                .with_order(cfg.target_order),
             k: 0,
             settle: SettlingTracker::new(cfg.settle_steps, cfg.horizon),
             cm: CooperationTracker::default(),
