@@ -13,7 +13,9 @@
 //! (`llc_dqn.safetensors`, `hlc_dqn.safetensors`), read from DIR at run time.
 //! Then the large-scale scenario of Fig. 6 (n = 10 herders, m = 100 targets on the unbounded plane,
 //! each herder sensing its 5 nearest targets and its nearest other herder; `--large-episodes`
-//! episodes per policy): the shipped cooperative pair, and P2P with the local driving rule.
+//! episodes per policy): the shipped cooperative pair with the paper's sensing and with the
+//! outside-goal sensing option, the local Voronoi rule (local information only) with the shipped
+//! driver, and P2P with the local driving rule. Fig. 6 shows each one's first successful episode.
 //! Writes `table.json`, `table.md` and figures (SVG + PNG) into `--out`: `radii_2h5t` (Fig. 5),
 //! `trajectory_1h1t` (Fig. 3's inset), and for each large-scale policy `fig6a_<tag>` (initial
 //! positions), `fig6b_<tag>` (final positions) and `fig6c_<tag>` (targets' radii, mean ± std).
@@ -30,7 +32,7 @@ use shepherd_rl::env::{
     ShepherdingEnv, TargetSelector, ValidationConfig, ValidationSummary, episode_rng, validate,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
-use shepherd_rl::policy::{LocalDrivingRule, P2P, pretrained};
+use shepherd_rl::policy::{LocalDrivingRule, LocalVoronoi, P2P, pretrained};
 
 #[derive(Parser, Debug)]
 #[command(about = "Reproduce the paper's validation table with the shipped policies")]
@@ -52,7 +54,7 @@ struct Args {
     authors: Option<PathBuf>,
     /// Episodes of the large-scale scenario (n = 10, m = 100, unbounded plane; Fig. 6) per
     /// policy (0 skips it; `--quick` runs 2).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 100)]
     large_episodes: u64,
     /// Output directory.
     #[arg(long, default_value = "out/reproduce")]
@@ -262,6 +264,34 @@ fn main() -> Result<()> {
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
+            name: "10h100t learned, outside-goal sensing (option)",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("learned_outside-goal"),
+            sensing: Sensing::NearestOutsideGoal,
+            make: coop
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
+            name: "10h100t local Voronoi, outside-goal sensing",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("local-voronoi"),
+            sensing: Sensing::NearestOutsideGoal,
+            make: drv.clone().map(|d| -> Make {
+                let d = d.clone();
+                Box::new(move |_| {
+                    (
+                        Box::new(LocalVoronoi) as Box<dyn TargetSelector>,
+                        net_driver(&d),
+                    )
+                })
+            }),
         });
         specs.push(Spec {
             name: "10h100t P2P + local driving rule",

@@ -68,6 +68,9 @@ fn coords(n: std::ops::Range<usize>) -> impl Strategy<Value = Vec<(f64, f64)>> {
 }
 
 proptest! {
+    // Each case senses up to 320 targets by brute force; 48 cases keep the debug profile quick.
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
     /// Each sensing rule senses exactly its brute-force set, one herder at a time and for all
     /// herders at once (with and without the grid path, which starts at 256 targets).
     #[test]

@@ -436,12 +436,14 @@ impl CellGrid {
         let (cx, cy) = self.coords(&t);
         let mut f = Vec2::zeros();
         let rc2 = rc * rc;
-        let x0 = (cx - 1).max(0);
-        let x1 = (cx + 1).min(self.nx as i64 - 1);
+        // Saturating: a target far outside the herders' box has saturated cell coordinates
+        // (±i64::MAX), and its neighbourhood is then empty, in every build profile.
+        let x0 = cx.saturating_sub(1).max(0);
+        let x1 = cx.saturating_add(1).min(self.nx as i64 - 1);
         if x0 > x1 {
             return f;
         }
-        for gy in (cy - 1).max(0)..=(cy + 1).min(self.ny as i64 - 1) {
+        for gy in cy.saturating_sub(1).max(0)..=cy.saturating_add(1).min(self.ny as i64 - 1) {
             let row = gy as usize * self.nx;
             let (a, b) = (
                 self.start[row + x0 as usize],

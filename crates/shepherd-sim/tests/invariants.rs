@@ -375,3 +375,38 @@ fn other_seed_other_trajectory() {
     assert_eq!(run(5), run(5));
     assert_ne!(run(5), run(6));
 }
+
+/// The inputs that overflowed the cell list's neighbourhood arithmetic in the debug profile
+/// ("attempt to subtract with overflow": a target's cell coordinate saturated to `i64::MIN`
+/// when the only herder sits at 1e20 or 1.69e161, far from every target): the force is the
+/// exact one (zero), in every profile.
+#[test]
+fn cell_list_with_a_far_herder_does_not_overflow() {
+    for far in [1e20, 7.75e77, 1.69e161] {
+        let mut r = ChaCha8Rng::seed_from_u64(3);
+        let ic = shepherd_sim::InitialCondition::Square { half_width: 50.0 };
+        let mut s = State::sample(1, 5000, &ic, &ic, &mut r).unwrap();
+        s.herders[0] = Vec2::new(far, -far * 0.5);
+        let base = ModelParams {
+            boundary: Boundary::Unbounded,
+            ..Default::default()
+        };
+        let mut exact = Simulator::new(ModelParams {
+            interaction: InteractionEval::Exact,
+            ..base
+        })
+        .unwrap();
+        let mut auto = Simulator::new(base).unwrap(); // Auto: 1 · 5000 > 4096 → the cell list
+        let (mut fe, mut fa) = (Vec::new(), Vec::new());
+        exact.interaction_field(&s.herders, &s.targets, &mut fe);
+        auto.interaction_field(&s.herders, &s.targets, &mut fa);
+        for (a, b) in fe.iter().zip(&fa) {
+            assert!(
+                (a - b).amax() <= 1e-9,
+                "far {far}: exact {a:?} vs cell list {b:?}"
+            );
+        }
+        let u = vec![Vec2::zeros(); 1];
+        auto.step(&mut s, &u, &mut r).unwrap();
+    }
+}
