@@ -131,3 +131,38 @@ proptest! {
         }
     }
 }
+
+/// `MultiStep::sensed_rewards` is the paper's global reward for every herder when each senses
+/// every target (m̂ = m), and a sum over its own m̂ targets, so never below the global one, when
+/// m̂ < m.
+#[test]
+fn sensed_rewards_are_the_global_reward_when_every_target_is_sensed() {
+    use shepherd_env::{DrivingController, EnvConfig, Scenario, ShepherdingEnv};
+    struct Chase;
+    impl DrivingController for Chase {
+        fn command(&mut self, herder: Vec2, target: Vec2, _v: Vec2) -> Vec2 {
+            (target * 1.1 - herder) * 10.0
+        }
+    }
+    let full = EnvConfig {
+        selection_window: 7,
+        ..Scenario::Cooperative2h5t.config()
+    };
+    let mut env = ShepherdingEnv::new(full, Chase).unwrap();
+    env.reset(5).unwrap();
+    for a in [[0, 4], [1, 1], [3, 2]] {
+        let s = env.step(&a).unwrap();
+        assert_eq!(s.sensed_rewards, vec![s.reward; 2]);
+    }
+    let partial = EnvConfig {
+        targets: 20,
+        sensing: Sensing::NearestOutsideGoal,
+        ..full
+    };
+    let mut env = ShepherdingEnv::new(partial, Chase).unwrap();
+    env.reset(5).unwrap();
+    let s = env.step(&[0, 4]).unwrap();
+    for r in &s.sensed_rewards {
+        assert!(*r >= s.reward && *r < 0.0, "{r} vs {}", s.reward);
+    }
+}
