@@ -70,7 +70,11 @@ fn sidecar_of(path: &Path) -> Option<PathBuf> {
         .find(|c| c.is_file())
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let provenance = Provenance::capture();
     let start = Instant::now();

@@ -124,7 +124,11 @@ fn load(
     }
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let cfg = Scenario::Cooperative2h5t.config();
     let selector = MlpSelector::new(

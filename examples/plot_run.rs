@@ -30,7 +30,11 @@ struct Args {
     cm_out: Option<PathBuf>,
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let path = args.run.join("episodes.csv");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {path:?}"))?;

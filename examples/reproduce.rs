@@ -81,7 +81,11 @@ fn net_driver(mlp: &PlainMlp) -> Box<dyn DrivingController> {
     Box::new(MlpDriver::new(mlp.clone(), 5.0).expect("checked driving network"))
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let episodes = if args.quick { 100 } else { args.episodes };
     fs::create_dir_all(&args.out)?;

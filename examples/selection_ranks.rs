@@ -44,7 +44,11 @@ struct Args {
     selector: Option<String>,
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let mut cfg = Scenario::Large10h100t.config();
     cfg.herders = args.herders;

@@ -9,7 +9,11 @@
 //!
 //! Same knobs and defaults as `train_selection` (the paper uses the 1h5t column for this
 //! scenario too, with E = 10,000), preset to `--herders 2 --episodes 10000 --name cooperative`.
-fn main() -> anyhow::Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> anyhow::Result<()> {
     shepherd_rl::training::cli_main(&[
         "--herders",
         "2",

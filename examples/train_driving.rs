@@ -179,7 +179,11 @@ struct EpisodeRow {
     wall_s: f64,
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);

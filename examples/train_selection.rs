@@ -13,6 +13,10 @@
 //! training initial conditions are the validation law (radius-uniform disc of radius L/2).
 //! Writes `selection.safetensors` (+ dqn-core checkpoint files), `run.json`, `episodes.csv`,
 //! `learning_curve.svg/.png` into `--out`.
-fn main() -> anyhow::Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> anyhow::Result<()> {
     shepherd_rl::training::cli_main(&[])
 }

@@ -148,12 +148,31 @@ fn load_net(path: &str) -> Result<PlainMlp> {
     PlainMlp::from_safetensors_file(path).with_context(|| format!("loading network '{path}'"))
 }
 
-fn main() -> Result<()> {
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     if let Some(r) = &args.require_tau
         && r.len() != 2
     {
         bail!("--require-tau takes MIN,MAX (two numbers), got {r:?}");
+    }
+    // Output paths are checked before the run, not after it.
+    for p in [&args.json, &args.csv, &args.failures]
+        .into_iter()
+        .flatten()
+    {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty())
+            && !dir.is_dir()
+        {
+            bail!(
+                "cannot write {}: directory {} does not exist",
+                p.display(),
+                dir.display()
+            );
+        }
     }
     let scenario = Scenario::parse(&args.scenario)?;
     let mut cfg = scenario.config();

@@ -1,6 +1,7 @@
 //! # shepherd-rl
 //!
-//! Facade over the four crates of the workspace:
+//! Facade over the library crates of the workspace (and [`cli`], [`plot`], [`provenance`],
+//! [`training`] for the examples):
 //! - [`sim`]: the stochastic herder/target dynamics ([`shepherd_sim`]);
 //! - [`env`]: Gymnasium-shaped environments, rewards, metrics, validation ([`shepherd_env`]);
 //! - [`dqn`]: a generic DQN on libtorch ([`dqn_core`]);
@@ -12,6 +13,7 @@ pub use shepherd_env as env;
 pub use shepherd_policy as policy;
 pub use shepherd_sim as sim;
 
+pub mod cli;
 pub mod plot;
 pub mod provenance;
 pub mod training;

@@ -364,12 +364,16 @@ impl<D: DrivingController> ShepherdingEnv<D> {
     }
 
     /// Runs the current episode to its end with `selector` queried by every herder every `n_w`
-    /// steps (validation uses `n_w = 1`), and returns its record.
+    /// steps (validation uses `n_w = 1`), and returns its record. Errors with
+    /// [`EnvError::NeedsReset`] before a reset or after the episode ended, like [`step`](Self::step).
     pub fn run_episode<S: TargetSelector + ?Sized>(
         &mut self,
         selector: &mut S,
         episode: u64,
     ) -> Result<EpisodeRecord, EnvError> {
+        if self.needs_reset {
+            return Err(EnvError::NeedsReset);
+        }
         let mut choices = vec![None; self.cfg.herders];
         while !self.needs_reset {
             if self.k.is_multiple_of(self.cfg.selection_window) {

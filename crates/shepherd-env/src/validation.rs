@@ -159,6 +159,12 @@ where
     P: Fn() + Sync,
 {
     cfg.validate()?;
+    if v.episodes == 0 {
+        return Err(crate::error::config(
+            "episodes",
+            "must be at least 1 (no episodes: no success rate)",
+        ));
+    }
     if let Some(r) = v.robust
         && (!r.is_finite() || r < 0.0)
     {

@@ -392,3 +392,31 @@ fn records_and_configs_round_trip_through_json() {
         serde_json::from_str(&serde_json::to_string(&empty).unwrap()).unwrap();
     assert!(back.success_rate.is_nan());
 }
+
+/// Zero episodes is refused, naming the field (it used to return a NaN success rate).
+#[test]
+fn zero_episodes_are_refused() {
+    let v = ValidationConfig {
+        episodes: 0,
+        threads: 1,
+        ..Default::default()
+    };
+    let e = validate(&cfg(), &v, |_| (FarthestOut, Behind), || {}).unwrap_err();
+    assert!(e.to_string().contains("episodes"), "{e}");
+}
+
+/// `run_episode` before a reset (and after the episode ended) errors like `step` does.
+#[test]
+fn run_episode_needs_a_reset() {
+    let mut env = shepherd_env::ShepherdingEnv::new(cfg(), Behind).unwrap();
+    assert!(matches!(
+        env.run_episode(&mut FarthestOut, 0),
+        Err(shepherd_env::EnvError::NeedsReset)
+    ));
+    env.reset(1).unwrap();
+    env.run_episode(&mut FarthestOut, 0).unwrap();
+    assert!(matches!(
+        env.run_episode(&mut FarthestOut, 0),
+        Err(shepherd_env::EnvError::NeedsReset)
+    ));
+}
