@@ -424,7 +424,8 @@ impl PlainMlp {
     /// and layers ordered by a natural sort of the prefixes, so both `net.0, net.2, net.4`
     /// (PyTorch `nn.Sequential`) and `fc1, fc2, fc3` load in the right order. ReLU between layers.
     pub fn from_safetensors_bytes(bytes: &[u8]) -> Result<Self, MlpError> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| MlpError::Format(e.to_string()))?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| MlpError::Format(format!("not a valid safetensors network ({e})")))?;
         let mut groups: BTreeMap<String, (Option<Tensor>, Option<Tensor>)> = BTreeMap::new();
         for (name, view) in st.tensors() {
             let (prefix, kind) = name.rsplit_once('.').ok_or_else(|| {
@@ -476,14 +477,28 @@ impl PlainMlp {
         PlainMlp::new(layers, Activation::Relu)
     }
 
-    /// Loads a Linear stack from a safetensors file (see [`PlainMlp::from_safetensors_bytes`]).
+    /// Loads a Linear stack from a safetensors file (see [`PlainMlp::from_safetensors_bytes`]);
+    /// a malformed file's error names it.
+    ///
+    /// ```
+    /// let dir = std::env::temp_dir().join(format!("plain-mlp-doc-{}", std::process::id()));
+    /// std::fs::create_dir_all(&dir).unwrap();
+    /// let text = dir.join("notes.txt");
+    /// std::fs::write(&text, "not a network").unwrap();
+    /// let e = plain_mlp::PlainMlp::from_safetensors_file(&text).unwrap_err().to_string();
+    /// assert!(e.contains("notes.txt") && e.contains("not a valid safetensors network"), "{e}");
+    /// std::fs::remove_dir_all(&dir).ok();
+    /// ```
     pub fn from_safetensors_file(path: impl AsRef<Path>) -> Result<Self, MlpError> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|source| MlpError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_safetensors_bytes(&bytes)
+        Self::from_safetensors_bytes(&bytes).map_err(|e| match e {
+            MlpError::Format(m) => MlpError::Format(format!("{}: {m}", path.display())),
+            other => other,
+        })
     }
 
     /// Serialises to safetensors with the given layer names (`<name>.weight`, `<name>.bias`).
