@@ -39,8 +39,21 @@ pub struct EnvConfig {
     pub target_order: TargetOrder,
 }
 
+/// The most herders an [`EnvConfig`] accepts (a larger number is refused, not allocated).
+pub const MAX_HERDERS: usize = 1_000_000;
+/// The most targets an [`EnvConfig`] accepts (about 0.5 GB of state at this size).
+pub const MAX_TARGETS: usize = 10_000_000;
+
 impl EnvConfig {
     /// Checks every field.
+    ///
+    /// ```
+    /// use shepherd_env::{EnvConfig, Scenario};
+    /// let ok = Scenario::Large10h100t.config();
+    /// assert!(ok.validate().is_ok());
+    /// let huge = EnvConfig { targets: 100_000_000_000, ..ok };
+    /// assert!(huge.validate().unwrap_err().to_string().contains("targets"));
+    /// ```
     pub fn validate(&self) -> Result<(), EnvError> {
         self.model.validate()?;
         self.herder_ic.validate()?;
@@ -50,6 +63,18 @@ impl EnvConfig {
         }
         if self.targets == 0 {
             return Err(config("targets", "need at least one target"));
+        }
+        if self.herders > MAX_HERDERS {
+            return Err(config(
+                "herders",
+                format!("{} is more than the {MAX_HERDERS} supported", self.herders),
+            ));
+        }
+        if self.targets > MAX_TARGETS {
+            return Err(config(
+                "targets",
+                format!("{} is more than the {MAX_TARGETS} supported", self.targets),
+            ));
         }
         if self.m_hat == 0 || self.m_hat > self.targets {
             return Err(config(

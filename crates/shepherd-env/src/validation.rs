@@ -12,6 +12,9 @@ use crate::record::EpisodeRecord;
 use crate::rng::episode_rng;
 use crate::shepherding::ShepherdingEnv;
 
+/// The most episodes one [`validate`] run accepts (every episode's record is kept in memory).
+pub const MAX_EPISODES: u64 = 10_000_000;
+
 /// How to validate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ValidationConfig {
@@ -163,6 +166,15 @@ where
         return Err(crate::error::config(
             "episodes",
             "must be at least 1 (no episodes: no success rate)",
+        ));
+    }
+    if v.episodes > MAX_EPISODES {
+        return Err(crate::error::config(
+            "episodes",
+            format!(
+                "{} is more than the {MAX_EPISODES} one run keeps records of",
+                v.episodes
+            ),
         ));
     }
     if let Some(r) = v.robust

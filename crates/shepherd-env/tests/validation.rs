@@ -420,3 +420,41 @@ fn run_episode_needs_a_reset() {
         Err(shepherd_env::EnvError::NeedsReset)
     ));
 }
+
+/// Absurd sizes are refused with an error naming the field, before anything is allocated.
+#[test]
+fn absurd_sizes_are_refused() {
+    let v = ValidationConfig {
+        episodes: u64::MAX,
+        threads: 1,
+        ..Default::default()
+    };
+    let e = validate(&cfg(), &v, |_| (FarthestOut, Behind), || {}).unwrap_err();
+    assert!(e.to_string().contains("episodes"), "{e}");
+    for (c, field) in [
+        (
+            EnvConfig {
+                targets: usize::MAX,
+                ..cfg()
+            },
+            "targets",
+        ),
+        (
+            EnvConfig {
+                targets: 100_000_000_000,
+                ..cfg()
+            },
+            "targets",
+        ),
+        (
+            EnvConfig {
+                herders: usize::MAX,
+                ..cfg()
+            },
+            "herders",
+        ),
+    ] {
+        let e = c.validate().unwrap_err();
+        assert!(e.to_string().contains(field), "{e}");
+    }
+}
