@@ -23,7 +23,25 @@
 //! trajectories with the same build on the same platform. Across platforms the figures can
 //! differ in the last bits where the system `libm` (`tanh`, `ln`, `exp`, used by the kernel and
 //! by the normal sampler's tail) differs.
+//!
+//! The versions of `rand`, `rand_chacha` and `nalgebra` this crate is built with are re-exported
+//! ([`rand`], [`rand_chacha`], [`nalgebra`]): use them, and a `cargo add rand` that picks another
+//! major version cannot give a `ChaCha8Rng` that "does not implement `Rng`".
+//!
+//! ```
+//! use shepherd_sim::rand::SeedableRng;
+//! use shepherd_sim::{ModelParams, Simulator, State, Vec2};
+//! let mut sim = Simulator::new(ModelParams::default()).unwrap(); // the paper's Table
+//! let mut s = State::at_rest(vec![Vec2::new(22.0, 0.0)], vec![Vec2::new(20.0, 0.0)]).unwrap();
+//! let mut rng = shepherd_sim::rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! sim.step(&mut s, &[Vec2::new(-5.0, 0.0)], &mut rng).unwrap(); // one Δt
+//! assert!(s.velocities[0].x < 0.0); // pushed towards the goal (explicit Euler: T moves next step)
+//! ```
 #![warn(missing_docs)]
+
+pub use nalgebra;
+pub use rand;
+pub use rand_chacha;
 
 pub mod error;
 pub mod init;
