@@ -3,7 +3,7 @@
 //! Facade over the library crates of the workspace (and [`cli`], [`plot`], [`provenance`],
 //! [`training`] for the examples):
 //! - [`sim`]: the stochastic herder/target dynamics ([`shepherd_sim`]);
-//! - [`env`]: Gymnasium-shaped environments, rewards, metrics, validation ([`shepherd_env`]);
+//! - [`env`](mod@env): Gymnasium-shaped environments, rewards, metrics, validation ([`shepherd_env`]);
 //! - [`dqn`]: a generic DQN on libtorch ([`dqn_core`]);
 //! - [`policy`]: the two-layer policy, heuristics and pretrained weights ([`shepherd_policy`]).
 #![warn(missing_docs)]
