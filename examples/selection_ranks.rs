@@ -1,7 +1,8 @@
 //! How a selection network chooses among its sensed targets, decision by decision: the rank of
 //! the chosen target by distance from the goal (0 = farthest) and by distance from the herder
 //! (0 = nearest), how often it is nearer to the herder than to its nearest other herder ("own"),
-//! and how often it is already inside the goal. The diagnostic of docs/REPRODUCTION.md §4.
+//! how often it is already inside the goal, and how often a herder's choice changes from one
+//! step to the next (switches). The diagnostic of docs/REPRODUCTION.md §4.
 //!
 //! ```text
 //! cargo run --release --example selection_ranks -- --episodes 2 --sensing nearest
@@ -39,7 +40,8 @@ struct Args {
     /// index (the paper's) or farthest-first.
     #[arg(long, default_value = "index")]
     target_order: String,
-    /// A cooperative selection network (n̂ = 2, m̂ = 5); default: the shipped one.
+    /// A cooperative selection network (n̂ = 2, m̂ = 5), or `local-voronoi` (the heuristic, for
+    /// comparison); default: the shipped network.
     #[arg(long)]
     selector: Option<String>,
 }
@@ -60,11 +62,19 @@ fn run() -> Result<()> {
     }
     cfg.sensing = Sensing::parse(&args.sensing)?;
     cfg.target_order = TargetOrder::parse(&args.target_order)?;
-    let net = match &args.selector {
-        Some(p) => PlainMlp::from_safetensors_file(p).with_context(|| format!("loading {p}"))?,
-        None => shepherd_rl::policy::pretrained::cooperative_network()?,
+    let mut selector: Box<dyn TargetSelector> = match args.selector.as_deref() {
+        Some("local-voronoi") => Box::new(shepherd_rl::policy::LocalVoronoi),
+        Some(p) => Box::new(MlpSelector::new(
+            PlainMlp::from_safetensors_file(p).with_context(|| format!("loading {p}"))?,
+            cfg.n_hat,
+            cfg.m_hat,
+        )?),
+        None => Box::new(MlpSelector::new(
+            shepherd_rl::policy::pretrained::cooperative_network()?,
+            cfg.n_hat,
+            cfg.m_hat,
+        )?),
     };
-    let mut selector = MlpSelector::new(net, cfg.n_hat, cfg.m_hat)?;
     let driver = MlpDriver::new(
         shepherd_rl::policy::pretrained::driving_network()?,
         cfg.model.v_max_h,
@@ -72,9 +82,11 @@ fn run() -> Result<()> {
     let mut env = ShepherdingEnv::new(cfg, driver)?;
     let (mut by_goal, mut by_herder) = (vec![0u64; cfg.m_hat], vec![0u64; cfg.m_hat]);
     let (mut own, mut inside, mut total) = (0u64, 0u64, 0u64);
+    let (mut switches, mut held) = (0u64, 0u64);
     for ep in 0..args.episodes {
         env.reset_with(episode_rng(args.seed, ep), None)?;
         let params = *env.params();
+        let mut previous: Vec<Option<usize>> = vec![None; cfg.herders];
         while !env.is_done() {
             env.refresh_observations();
             let s = env.state().clone();
@@ -115,7 +127,14 @@ fn run() -> Result<()> {
                 inside += (rc <= params.rho_g) as u64;
                 total += 1;
             }
+            for (p, c) in previous.iter().zip(&choices) {
+                if let (Some(p), Some(c)) = (p, c) {
+                    held += 1;
+                    switches += (p != c) as u64;
+                }
+            }
             env.advance(&choices)?;
+            previous = choices;
         }
         let info = env.info();
         println!(
@@ -144,6 +163,10 @@ fn run() -> Result<()> {
         "own (nearer to the herder than to its nearest other herder): {:.1} %; inside the goal: {:.1} %",
         100.0 * own as f64 / total.max(1) as f64,
         100.0 * inside as f64 / total.max(1) as f64
+    );
+    println!(
+        "switches (choice differs from the same herder's previous step): {:.2} %",
+        100.0 * switches as f64 / held.max(1) as f64
     );
     Ok(())
 }

@@ -26,8 +26,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, TargetOrder,
-    TargetSelector, ValidationConfig, validate,
+    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, Sticky,
+    TargetOrder, TargetSelector, ValidationConfig, validate,
 };
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
 use shepherd_rl::sim::{InitialCondition, RadiusLaw};
@@ -76,6 +76,10 @@ struct Args {
     /// nearest outside the goal region, topped up from inside; not in the paper).
     #[arg(long, default_value = "nearest")]
     sensing: String,
+    /// Keep each herder's target while it is still sensed and outside the goal, re-selecting
+    /// only then (a commitment rule; not in the paper, which re-selects every n_w steps).
+    #[arg(long, default_value_t = false)]
+    sticky: bool,
     /// Order of the sensed targets in the observation: index (the paper's) or farthest-first
     /// (descending distance from the goal; not in the paper; for networks trained with it).
     #[arg(long, default_value = "index")]
@@ -118,6 +122,7 @@ struct Summary {
     ic_radius: Option<f64>,
     sensing: String,
     target_order: String,
+    sticky: bool,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -280,12 +285,14 @@ fn run() -> Result<()> {
         "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({eta} left)",
     )?);
     let seed = args.seed;
+    let sticky = args.sticky;
     let make = |i: u64| -> (Box<dyn TargetSelector>, Box<dyn DrivingController>) {
         let s: Box<dyn TargetSelector> = match &selector {
             Selector::Net(n) => Box::new(n.clone()),
             Selector::First => Box::new(FirstVisible),
             Selector::Heuristic(k) => k.build(seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
         };
+        let s: Box<dyn TargetSelector> = if sticky { Box::new(Sticky::new(s)) } else { s };
         let d: Box<dyn DrivingController> = match &driver {
             Driver::Net(n) => Box::new(n.clone()),
             Driver::Rule(r) => Box::new(*r),
@@ -309,6 +316,7 @@ fn run() -> Result<()> {
         ic_radius: args.ic_radius,
         sensing: cfg.sensing.name().into(),
         target_order: cfg.target_order.name().into(),
+        sticky: args.sticky,
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,

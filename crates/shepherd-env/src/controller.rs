@@ -100,3 +100,57 @@ impl TargetSelector for FirstVisible {
         view.visible_targets.first().copied()
     }
 }
+
+/// Wraps a selector so that each herder keeps its target while that target is still sensed
+/// and outside the goal region (`|T| > ρ_G`), and asks the inner selector only when it is not
+/// (or the herder has none yet). Not in the paper (which re-selects every `n_w` steps): a
+/// commitment rule against switching targets from one step to the next.
+///
+/// ```
+/// use shepherd_env::{FirstVisible, HerderView, Sticky, TargetSelector};
+/// use shepherd_env::shepherd_sim::{ModelParams, State, Vec2};
+/// let s = State::at_rest(vec![Vec2::new(0.0, 9.0)], vec![Vec2::new(8.0, 0.0), Vec2::new(9.0, 0.0)]).unwrap();
+/// let p = ModelParams::default();
+/// let view = |vis: &'static [usize]| HerderView {
+///     herder: 0, state: &s, params: &p, obs: &[], visible_targets: vis, visible_herders: &[],
+/// };
+/// let mut sel = Sticky::new(FirstVisible);
+/// assert_eq!(sel.select(&view(&[1, 0])), Some(1)); // asks FirstVisible
+/// assert_eq!(sel.select(&view(&[0, 1])), Some(1)); // keeps 1: still sensed, outside the goal
+/// assert_eq!(sel.select(&view(&[0])), Some(0)); // 1 no longer sensed: asks again
+/// ```
+#[derive(Debug, Clone)]
+pub struct Sticky<S> {
+    inner: S,
+    current: Vec<Option<usize>>,
+}
+
+impl<S> Sticky<S> {
+    /// Wraps `inner`; no herder has a target yet.
+    pub fn new(inner: S) -> Self {
+        Sticky {
+            inner,
+            current: Vec::new(),
+        }
+    }
+}
+
+impl<S: TargetSelector> TargetSelector for Sticky<S> {
+    fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
+        let j = view.herder;
+        if self.current.len() <= j {
+            self.current.resize(j + 1, None);
+        }
+        let keep = self.current[j].filter(|&t| {
+            view.visible_targets.contains(&t)
+                && view
+                    .state
+                    .targets
+                    .get(t)
+                    .is_some_and(|p| p.norm() > view.params.rho_g)
+        });
+        let choice = keep.or_else(|| self.inner.select(view));
+        self.current[j] = choice;
+        choice
+    }
+}

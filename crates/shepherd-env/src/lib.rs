@@ -30,7 +30,7 @@ pub mod validation;
 
 pub use config::{EnvConfig, Scenario};
 pub use controller::{
-    DrivingController, FirstVisible, HerderView, TargetSelector, hold_at_goal_edge,
+    DrivingController, FirstVisible, HerderView, Sticky, TargetSelector, hold_at_goal_edge,
 };
 pub use cooperation::CooperationTracker;
 pub use driving::{DrivingConfig, DrivingEnv, DrivingStep};
