@@ -14,7 +14,8 @@
 //! Then the large-scale scenario of Fig. 6 (n = 10 herders, m = 100 targets on the unbounded plane,
 //! each herder sensing its 5 nearest targets and its nearest other herder; `--large-episodes`
 //! episodes per policy): the shipped cooperative pair with the paper's sensing and with the
-//! outside-goal sensing option, the local Voronoi rule (local information only) with the shipped
+//! outside-goal sensing option and with the own-outside-goal sensing plus sticky targets, the
+//! local Voronoi rule (local information only) with the shipped
 //! driver, and P2P with the local driving rule. Fig. 6 shows each one's first successful episode.
 //! Writes `table.json`, `table.md` and figures (SVG + PNG) into `--out`: `radii_2h5t` (Fig. 5),
 //! `trajectory_1h1t` (Fig. 3's inset), and for each large-scale policy `fig6a_<tag>` (initial
@@ -29,7 +30,8 @@ use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
-    ShepherdingEnv, TargetSelector, ValidationConfig, ValidationSummary, episode_rng, validate,
+    ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, ValidationSummary, episode_rng,
+    validate,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
 use shepherd_rl::policy::{LocalDrivingRule, LocalVoronoi, P2P, pretrained};
@@ -279,6 +281,26 @@ fn run() -> Result<()> {
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
+            name: "10h100t learned, own-outside-goal sensing + sticky (options)",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("learned_sticky"),
+            sensing: Sensing::NearestOwnOutsideGoal,
+            make: coop.clone().and_then(|s| {
+                drv.clone().map(|d| -> Make {
+                    let s = MlpSelector::new(s.clone(), 2, 5).expect("checked selection network");
+                    let d = d.clone();
+                    Box::new(move |_| {
+                        (
+                            Box::new(Sticky::new(s.clone())) as Box<dyn TargetSelector>,
+                            net_driver(&d),
+                        )
+                    })
+                })
+            }),
         });
         specs.push(Spec {
             name: "10h100t local Voronoi, outside-goal sensing",
