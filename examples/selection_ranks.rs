@@ -55,11 +55,7 @@ fn run() -> Result<()> {
     let mut cfg = Scenario::Large10h100t.config();
     cfg.herders = args.herders;
     cfg.targets = args.targets;
-    for ic in [&mut cfg.herder_ic, &mut cfg.target_ic] {
-        if let shepherd_rl::sim::InitialCondition::Disc { radius, .. } = ic {
-            *radius = args.ic_radius;
-        }
-    }
+    cfg.set_disc_radius(args.ic_radius);
     cfg.sensing = Sensing::parse(&args.sensing)?;
     cfg.target_order = TargetOrder::parse(&args.target_order)?;
     let mut selector: Box<dyn TargetSelector> = match args.selector.as_deref() {

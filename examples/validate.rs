@@ -201,15 +201,12 @@ fn run() -> Result<()> {
         other => bail!("unknown --ic '{other}' (radius or area)"),
     };
     for ic in [&mut cfg.herder_ic, &mut cfg.target_ic] {
-        if let InitialCondition::Disc {
-            law: l, radius: r, ..
-        } = ic
-        {
+        if let InitialCondition::Disc { law: l, .. } = ic {
             *l = law;
-            if let Some(radius) = args.ic_radius {
-                *r = radius;
-            }
         }
+    }
+    if let Some(radius) = args.ic_radius {
+        cfg.set_disc_radius(radius);
     }
     let v_max_h = cfg.model.v_max_h;
     let driver = match args.driver.as_str() {

@@ -416,11 +416,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             .iter()
             .map(|&radius| {
                 let mut c = cfg;
-                for ic in [&mut c.herder_ic, &mut c.target_ic] {
-                    if let crate::sim::InitialCondition::Disc { radius: r, .. } = ic {
-                        *r = radius;
-                    }
-                }
+                c.set_disc_radius(radius);
                 ShepherdingEnv::new(c, driver.clone())
             })
             .collect::<Result<Vec<_>, _>>()?
@@ -501,11 +497,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         ..cfg
     };
     if let Some(radius) = args.eval_ic_radius {
-        for ic in [&mut eval_cfg.herder_ic, &mut eval_cfg.target_ic] {
-            if let crate::sim::InitialCondition::Disc { radius: r, .. } = ic {
-                *r = radius;
-            }
-        }
+        eval_cfg.set_disc_radius(radius);
     }
     eval_cfg.validate()?;
     let sensed_reward = match args.reward.as_str() {
@@ -537,12 +529,13 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             let k0 = env.info().step;
             let s = env.step(&actions)?;
             let next_obs = scaled(s.obs);
+            let steps = s.info.step - k0;
+            let global = same_target_shaping(s.reward, penalty, env.choices(), steps);
             for (j, o) in obs.iter().enumerate() {
-                let steps = s.info.step - k0;
                 let shaped = if sensed_reward {
                     own_target_shaping(s.sensed_rewards[j], penalty, env.choices(), j, steps)
                 } else {
-                    same_target_shaping(s.reward, penalty, env.choices(), steps)
+                    global
                 };
                 agent.observe(Transition {
                     obs: o.clone(),

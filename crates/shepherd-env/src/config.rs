@@ -112,6 +112,24 @@ impl EnvConfig {
         Ok(())
     }
 
+    /// Sets the radius of the herders' and the targets' initial disc (a law that is not a
+    /// disc is left as it is).
+    ///
+    /// ```
+    /// use shepherd_env::Scenario;
+    /// use shepherd_env::shepherd_sim::InitialCondition;
+    /// let mut cfg = Scenario::Large10h100t.config();
+    /// cfg.set_disc_radius(85.0);
+    /// assert!(matches!(cfg.target_ic, InitialCondition::Disc { radius, .. } if radius == 85.0));
+    /// ```
+    pub fn set_disc_radius(&mut self, radius: f64) {
+        for ic in [&mut self.herder_ic, &mut self.target_ic] {
+            if let InitialCondition::Disc { radius: r, .. } = ic {
+                *r = radius;
+            }
+        }
+    }
+
     /// Observation length `2(n̂ + m̂)` of the selection layer.
     pub fn observation_len(&self) -> usize {
         2 * (self.n_hat + self.m_hat)

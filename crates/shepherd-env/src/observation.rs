@@ -253,19 +253,19 @@ impl SelectionObserver {
     }
 
     /// `NearestOwnOutsideGoal`: the nearest other herder's position (ties: lowest index).
-    fn other_herder(&self, state: &State, j: usize) -> Option<Vec2> {
+    fn other_herder(&mut self, state: &State, j: usize) -> Option<Vec2> {
         if self.sensing != Sensing::NearestOwnOutsideGoal {
             return None;
         }
-        let h = state.herders[j];
-        let mut best: Option<(f64, Vec2)> = None;
-        for (k, o) in state.herders.iter().enumerate() {
-            let d = (o - h).norm_squared();
-            if k != j && best.is_none_or(|(b, _)| d < b) {
-                best = Some((d, *o));
-            }
-        }
-        best.map(|(_, o)| o)
+        nearest_k(
+            state.herders[j],
+            &state.herders,
+            1,
+            Some(j),
+            &mut self.scratch,
+            &mut self.local,
+        );
+        self.local.first().map(|&k| state.herders[k])
     }
 
     /// `NearestOutsideGoal`: the `m̂` nearest outside the goal, topped up from inside;

@@ -337,16 +337,24 @@ pub struct LocalFarthest;
 
 impl TargetSelector for LocalFarthest {
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
-        let s = view.state;
-        let mut best: Option<(usize, f64)> = None;
-        for &i in view.visible_targets {
-            let r = s.targets.get(i)?.norm();
-            if best.is_none_or(|(b, br)| r > br || (r == br && i < b)) {
-                best = Some((i, r));
-            }
-        }
-        best.map(|(i, _)| i)
+        farthest_sensed(view, |_| true)
     }
+}
+
+/// `argmax |T_i|` over the sensed targets that `keep` accepts (ties: the lowest index; indices
+/// out of range are skipped).
+fn farthest_sensed(view: &HerderView<'_>, keep: impl Fn(usize) -> bool) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for &i in view.visible_targets {
+        let Some(t) = view.state.targets.get(i) else {
+            continue;
+        };
+        let r = t.norm();
+        if keep(i) && best.is_none_or(|(b, br)| r > br || (r == br && i < b)) {
+            best = Some((i, r));
+        }
+    }
+    best.map(|(i, _)| i)
 }
 
 /// Voronoi with the paper's local sensing: among the **sensed** targets, those nearer to this
@@ -369,21 +377,10 @@ impl TargetSelector for LocalVoronoi {
                     .is_none_or(|o| d <= (s.targets[i] - o).norm())
             })
         };
-        let pick = |keep: &dyn Fn(usize) -> bool| {
-            let mut best: Option<(usize, f64)> = None;
-            for &i in view.visible_targets {
-                let Some(t) = s.targets.get(i) else { continue };
-                let r = t.norm();
-                if keep(i) && best.is_none_or(|(b, br)| r > br || (r == br && i < b)) {
-                    best = Some((i, r));
-                }
-            }
-            best.map(|(i, _)| i)
-        };
         let out = |i: usize| s.targets[i].norm() > rho_g;
-        pick(&|i| out(i) && mine(i))
-            .or_else(|| pick(&out))
-            .or_else(|| pick(&|_| true))
+        farthest_sensed(view, |i| out(i) && mine(i))
+            .or_else(|| farthest_sensed(view, out))
+            .or_else(|| farthest_sensed(view, |_| true))
     }
 }
 
