@@ -1,12 +1,7 @@
-//! 1. Embeds an rpath to libtorch's `lib` directory so that tests, examples and benches of this
-//!    package run without `LD_LIBRARY_PATH` (torch-sys publishes it as `DEP_TCH_LIBTORCH_LIB`).
-//! 2. Tells `src/pretrained.rs` which shipped networks exist in `pretrained/` (`cfg(pretrained_<name>)`),
-//!    so a network that has not been trained and committed yet is reported as missing at run time.
+//! Tells `src/pretrained.rs` which shipped networks exist in `pretrained/` (`cfg(pretrained_<name>)`),
+//! so a network that has not been trained and committed yet is reported as missing at run time.
+//! This crate links no libtorch: rollouts use plain-Rust inference (the `plain-mlp` crate).
 fn main() {
-    println!("cargo:rerun-if-env-changed=DEP_TCH_LIBTORCH_LIB");
-    if let Ok(lib) = std::env::var("DEP_TCH_LIBTORCH_LIB") {
-        println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");
-    }
     let dir =
         std::path::Path::new(&std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("pretrained");
     println!("cargo:rerun-if-changed={}", dir.display());

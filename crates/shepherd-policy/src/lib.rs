@@ -14,6 +14,32 @@
 //! - [`hierarchical`]: [`HierarchicalPolicy`], the decentralised composition (every herder
 //!   queries the same selector and driver with its own observation, every `n_w` steps), for any
 //!   `n` and `m` through `m̂ / n̂` nearest-agent sensing.
+//! - [`pretrained`]: the networks this project trained, embedded in the crate.
+//!
+//! No libtorch: the learned networks run on plain-Rust inference (`plain-mlp`), so this crate
+//! builds anywhere `shepherd-sim` does (training, with libtorch, lives in the `shepherd-rl`
+//! package).
+//!
+//! ## An episode with the pretrained policy
+//!
+//! The paper's cooperative scenario (2 herders, 5 targets) run to its end by the shipped
+//! cooperative selector and driving network:
+//!
+//! ```
+//! use shepherd_env::{Scenario, ShepherdingEnv};
+//! use shepherd_policy::pretrained;
+//!
+//! let cfg = Scenario::Cooperative2h5t.config(); // n = 2, m = 5, N_h = 10,000
+//! let mut env = ShepherdingEnv::new(cfg, pretrained::driver()?)?;
+//! let mut selector = pretrained::cooperative_selector()?;
+//! env.reset(0)?; // the episode's seed
+//! let record = env.run_episode(&mut selector, 0)?;
+//! assert!(record.success);
+//! println!("tau* = {:?}, CM = {:?}", record.settling_time, record.cm);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! ## Composing a policy by hand
 //!
 //! ```
 //! use shepherd_policy::{HierarchicalPolicy, LocalDrivingRule, P2P};
