@@ -14,6 +14,7 @@ pub use shepherd_policy as policy;
 pub use shepherd_sim as sim;
 
 pub mod cli;
+pub mod herdability;
 pub mod plot;
 pub mod provenance;
 pub mod training;

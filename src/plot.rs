@@ -295,3 +295,286 @@ pub fn moving_average(v: &[f64], w: usize) -> Vec<f64> {
     }
     out
 }
+
+/// A heatmap over a categorical grid (rows × columns), with a value printed in every cell and a
+/// colour bar; `None` cells are drawn grey with their `missing` text.
+#[derive(Debug, Clone)]
+pub struct Heatmap {
+    /// Title.
+    pub title: String,
+    /// Label of the columns' axis (x).
+    pub x_label: String,
+    /// Label of the rows' axis (y).
+    pub y_label: String,
+    /// Column labels, left to right.
+    pub columns: Vec<String>,
+    /// Row labels, bottom to top.
+    pub rows: Vec<String>,
+    /// `values[row][column]`.
+    pub values: Vec<Vec<Option<f64>>>,
+    /// Text for a cell with no value (e.g. "–" or "n/a").
+    pub missing: Vec<Vec<String>>,
+    /// Colour scale `(low, high)`; values are clamped into it for colour only.
+    pub range: (f64, f64),
+    /// Label of the colour bar.
+    pub colour_label: String,
+    /// Reverse the colour scale (low values bright).
+    pub reverse: bool,
+    /// How a value is printed in its cell.
+    pub format: fn(f64) -> String,
+    /// Size in pixels.
+    pub size: (u32, u32),
+}
+
+impl Heatmap {
+    /// Writes `<stem>.svg` and `<stem>.png`; returns the files written.
+    pub fn save(&self, stem: impl AsRef<Path>) -> Result<Vec<PathBuf>, PlotError> {
+        let stem = stem.as_ref();
+        if !font_registered() {
+            return Err(PlotError::NoFont);
+        }
+        if self.rows.is_empty() || self.columns.is_empty() {
+            return Err(PlotError::Empty(self.title.clone()));
+        }
+        let svg = stem.with_extension("svg");
+        {
+            let root = SVGBackend::new(&svg, self.size).into_drawing_area();
+            self.draw(&root, &svg)?;
+            root.present().map_err(|e| err(&svg, e))?;
+        }
+        let png = stem.with_extension("png");
+        {
+            let root = BitMapBackend::new(&png, self.size).into_drawing_area();
+            self.draw(&root, &png)?;
+            root.present().map_err(|e| err(&png, e))?;
+        }
+        Ok(vec![svg, png])
+    }
+
+    fn colour(&self, v: f64) -> RGBColor {
+        use plotters::style::colors::colormaps::ViridisRGB;
+        let (lo, hi) = self.range;
+        let mut h = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+        h = h.clamp(0.0, 1.0);
+        if self.reverse {
+            h = 1.0 - h;
+        }
+        ViridisRGB::get_color(h)
+    }
+
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        path: &Path,
+    ) -> Result<(), PlotError>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let (w, _) = root.dim_in_pixel();
+        let (main, bar) = root.split_horizontally(w.saturating_sub(110));
+        let (nc, nr) = (self.columns.len(), self.rows.len());
+        let mut chart = ChartBuilder::on(&main)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..nc as f64, 0f64..nr as f64)
+            .map_err(|e| err(path, e))?;
+        let cols = self.columns.clone();
+        let rows = self.rows.clone();
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .x_labels(nc * 2 + 1)
+            .y_labels(nr * 2 + 1)
+            .x_label_formatter(&move |x| label_at(&cols, *x))
+            .y_label_formatter(&move |y| label_at(&rows, *y))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        for r in 0..nr {
+            for c in 0..nc {
+                let v = self
+                    .values
+                    .get(r)
+                    .and_then(|row| row.get(c))
+                    .copied()
+                    .flatten();
+                let fill = v.map(|v| self.colour(v)).unwrap_or(RGBColor(215, 215, 215));
+                let (x0, y0) = (c as f64, r as f64);
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x0, y0), (x0 + 1.0, y0 + 1.0)],
+                        fill.filled(),
+                    )))
+                    .map_err(|e| err(path, e))?;
+                let text = match v {
+                    Some(v) => (self.format)(v),
+                    None => self
+                        .missing
+                        .get(r)
+                        .and_then(|row| row.get(c))
+                        .cloned()
+                        .unwrap_or_default(),
+                };
+                // Dark text on the bright end of the scale, white on the dark end.
+                let bright = v.is_none() || {
+                    let RGBColor(rr, gg, bb) = fill;
+                    0.299 * rr as f64 + 0.587 * gg as f64 + 0.114 * bb as f64 > 140.0
+                };
+                let colour = if bright {
+                    RGBColor(0, 0, 0)
+                } else {
+                    RGBColor(255, 255, 255)
+                };
+                let style = TextStyle::from(("sans-serif", 13).into_font())
+                    .color(&colour)
+                    .pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Center,
+                        plotters::style::text_anchor::VPos::Center,
+                    ));
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        text,
+                        (x0 + 0.5, y0 + 0.5),
+                        style,
+                    )))
+                    .map_err(|e| err(path, e))?;
+            }
+        }
+        // Colour bar.
+        let (lo, hi) = self.range;
+        let mut cb = ChartBuilder::on(&bar)
+            .margin_top(40)
+            .margin_bottom(57)
+            .margin_right(10)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0f64..1.0, lo..hi)
+            .map_err(|e| err(path, e))?;
+        cb.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_desc(&self.colour_label)
+            .y_labels(6)
+            .y_label_formatter(&|y| {
+                format!("{y:.3}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+                    .to_string()
+            })
+            .draw()
+            .map_err(|e| err(path, e))?;
+        let steps = 100;
+        cb.draw_series((0..steps).map(|i| {
+            let a = lo + (hi - lo) * i as f64 / steps as f64;
+            let b = lo + (hi - lo) * (i + 1) as f64 / steps as f64;
+            Rectangle::new([(0.0, a), (1.0, b)], self.colour((a + b) / 2.0).filled())
+        }))
+        .map_err(|e| err(path, e))?;
+        Ok(())
+    }
+}
+
+/// The label of the category whose centre is at `x` (labels are drawn at half-integers only).
+fn label_at(labels: &[String], x: f64) -> String {
+    let f = x - x.floor();
+    if (f - 0.5).abs() > 1e-6 || x < 0.0 {
+        return String::new();
+    }
+    labels.get(x.floor() as usize).cloned().unwrap_or_default()
+}
+
+/// A line chart on log–log axes (both axes base 10), points drawn as dots joined by lines;
+/// points with a non-positive coordinate are skipped.
+pub fn save_log_log(fig: &Figure, stem: impl AsRef<Path>) -> Result<Vec<PathBuf>, PlotError> {
+    let stem = stem.as_ref();
+    if !font_registered() {
+        return Err(PlotError::NoFont);
+    }
+    let pts = || {
+        fig.series
+            .iter()
+            .flat_map(|s| s.points.iter().copied())
+            .filter(|&(x, y)| x > 0.0 && y > 0.0 && x.is_finite() && y.is_finite())
+    };
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, 0.0f64, f64::INFINITY, 0.0f64);
+    for (x, y) in pts() {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        return Err(PlotError::Empty(fig.title.clone()));
+    }
+    let (x0, x1, y0, y1) = (x0 / 1.5, x1 * 1.5, y0 / 1.5, y1 * 1.5);
+    let svg = stem.with_extension("svg");
+    {
+        let root = SVGBackend::new(&svg, fig.size).into_drawing_area();
+        draw_log_log(fig, &root, &svg, (x0, x1, y0, y1))?;
+        root.present().map_err(|e| err(&svg, e))?;
+    }
+    let png = stem.with_extension("png");
+    {
+        let root = BitMapBackend::new(&png, fig.size).into_drawing_area();
+        draw_log_log(fig, &root, &png, (x0, x1, y0, y1))?;
+        root.present().map_err(|e| err(&png, e))?;
+    }
+    Ok(vec![svg, png])
+}
+
+fn draw_log_log<DB: DrawingBackend>(
+    fig: &Figure,
+    root: &DrawingArea<DB, Shift>,
+    path: &Path,
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+) -> Result<(), PlotError>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&fig.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(&fig.x_label)
+        .y_desc(&fig.y_label)
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    for s in &fig.series {
+        let c = RGBColor(s.color.0, s.color.1, s.color.2);
+        let p: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|&(x, y)| x > 0.0 && y > 0.0)
+            .collect();
+        chart
+            .draw_series(p.iter().map(|&q| Circle::new(q, 4, c.filled())))
+            .map_err(|e| err(path, e))?;
+        let anno = chart
+            .draw_series(LineSeries::new(
+                p.iter().copied(),
+                c.stroke_width(if s.dots { 0 } else { 2 }),
+            ))
+            .map_err(|e| err(path, e))?;
+        if !s.label.is_empty() {
+            anno.label(s.label.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+            });
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(plotters::style::colors::BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    Ok(())
+}

@@ -124,6 +124,34 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// Episode `i` of the validation run `v` on `cfg`, alone: its initial conditions and noise come
+/// from [`episode_rng`]`(v.seed, i)` and its robustness draw (if `v.robust`) from its own stream,
+/// so it is the same episode whichever other episodes run, in which order, on which thread.
+/// [`validate`] is this over `0..v.episodes`; sharded sweeps (the herdability charts) call it
+/// for their share of the episode indices. `v.episodes` is not consulted; the trajectory is
+/// captured when `i < v.capture_episodes`.
+pub fn validation_episode<S: TargetSelector, D: DrivingController>(
+    cfg: &EnvConfig,
+    v: &ValidationConfig,
+    i: u64,
+    mut selector: S,
+    driver: D,
+) -> Result<EpisodeRecord, EnvError> {
+    let mut env = ShepherdingEnv::new(*cfg, driver)?;
+    if i < v.capture_episodes {
+        env.capture_trajectory(v.capture_every);
+    }
+    let params = crate::protocol::robustness_params(
+        &cfg.model,
+        v.robust,
+        v.seed,
+        i,
+        crate::rng::stream::ROBUST_VALIDATION,
+    )?;
+    env.reset_with(episode_rng(v.seed, i), params)?;
+    env.run_episode(&mut selector, i)
+}
+
 /// Runs `v.episodes` episodes of `cfg`, each with a fresh `(selector, driver)` from `make(i)`
 /// (so stateful controllers are deterministic per episode), across threads with rayon.
 /// `progress` is called once per finished episode (from worker threads).
@@ -187,20 +215,8 @@ where
     }
     let start = Instant::now();
     let run = |i: u64| -> Result<EpisodeRecord, EnvError> {
-        let (mut selector, driver) = make(i);
-        let mut env = ShepherdingEnv::new(*cfg, driver)?;
-        if i < v.capture_episodes {
-            env.capture_trajectory(v.capture_every);
-        }
-        let params = crate::protocol::robustness_params(
-            &cfg.model,
-            v.robust,
-            v.seed,
-            i,
-            crate::rng::stream::ROBUST_VALIDATION,
-        )?;
-        env.reset_with(episode_rng(v.seed, i), params)?;
-        let rec = env.run_episode(&mut selector, i)?;
+        let (selector, driver) = make(i);
+        let rec = validation_episode(cfg, v, i, selector, driver)?;
         progress();
         Ok(rec)
     };
