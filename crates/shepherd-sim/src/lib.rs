@@ -28,6 +28,10 @@
 //! ([`rand`], [`rand_chacha`], [`nalgebra`]): use them, and a `cargo add rand` that picks another
 //! major version cannot give a `ChaCha8Rng` that "does not implement `Rng`".
 //!
+//! Property tests: the feature `proptest-support` adds [`proptest`](mod@crate::proptest),
+//! strategies for valid and deliberately invalid parameters, states and commands, to test code
+//! built on this crate (a controller, say) the way the crate tests itself.
+//!
 //! ```
 //! use shepherd_sim::rand::SeedableRng;
 //! use shepherd_sim::{ModelParams, Simulator, State, Vec2};
@@ -47,6 +51,8 @@ pub mod error;
 pub mod init;
 pub mod kernel;
 pub mod params;
+#[cfg(feature = "proptest-support")]
+pub mod proptest;
 pub mod sensing;
 pub mod simulator;
 pub mod state;

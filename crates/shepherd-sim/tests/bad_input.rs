@@ -439,3 +439,81 @@ fn extreme_states_do_not_panic() {
         }
     }
 }
+
+// The crate's strategies for invalid inputs (feature `proptest-support`): every one is refused
+// with an error that names its culprit, and a refused step changes nothing.
+mod strategies {
+    use proptest::prelude::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use shepherd_sim::proptest::{
+        Invalid, invalid_commands, invalid_params, invalid_state, paper_params, state,
+    };
+    use shepherd_sim::{ModelParams, Simulator, State};
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn invalid_params_are_refused(Invalid { value: p, culprit } in invalid_params()) {
+            let e = p.validate().unwrap_err();
+            prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
+            // (Compared as text: a NaN in the error is not `==` to itself.)
+            prop_assert_eq!(Simulator::new(p).unwrap_err().to_string(), e.to_string());
+            let mut sim = Simulator::new(ModelParams::default()).unwrap();
+            prop_assert_eq!(sim.set_params(p).unwrap_err().to_string(), e.to_string());
+            prop_assert_eq!(*sim.params(), ModelParams::default());
+        }
+
+        #[test]
+        fn invalid_states_are_refused(
+            Invalid { value: s0, culprit } in invalid_state(),
+            p in paper_params(),
+            seed in any::<u64>(),
+        ) {
+            let e = s0.check().unwrap_err();
+            prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
+            let mut sim = Simulator::new(p).unwrap();
+            let mut s = s0.clone();
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let rng0 = rng.clone();
+            let u = vec![shepherd_sim::Vec2::zeros(); s.num_herders()];
+            // `step` checks sizes, not values (see its docs).
+            if s0.velocities.len() != s0.targets.len() {
+                let e = sim.step(&mut s, &u, &mut rng).unwrap_err();
+                prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
+                prop_assert!(bitwise_eq(&s, &s0));
+                prop_assert_eq!(rng, rng0);
+            }
+        }
+
+        #[test]
+        fn invalid_commands_are_refused(
+            (s0, Invalid { value: u, culprit }) in state(0..5, 0..5, 100.0)
+                .prop_flat_map(|s| { let n = s.num_herders(); (Just(s), invalid_commands(n)) }),
+            p in paper_params(),
+        ) {
+            let mut sim = Simulator::new(p).unwrap();
+            let mut s = s0.clone();
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let e = sim.step(&mut s, &u, &mut rng).unwrap_err();
+            prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
+            prop_assert_eq!(s, s0);
+        }
+    }
+
+    /// `==` on states with NaN is false; compare bits.
+    fn bitwise_eq(a: &State, b: &State) -> bool {
+        let bits = |s: &State| -> Vec<u64> {
+            s.herders
+                .iter()
+                .chain(&s.targets)
+                .chain(&s.velocities)
+                .flat_map(|v| [v.x.to_bits(), v.y.to_bits()])
+                .collect()
+        };
+        (a.herders.len(), a.targets.len(), a.velocities.len())
+            == (b.herders.len(), b.targets.len(), b.velocities.len())
+            && bits(a) == bits(b)
+    }
+}

@@ -4,133 +4,16 @@ use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shepherd_sim::kernel::{kernel_weight, pair_repulsion};
-use shepherd_sim::{
-    Boundary, Integrator, InteractionEval, ModelParams, Simulator, SpeedClamp, State, Vec2,
-};
+use shepherd_sim::{Boundary, InteractionEval, ModelParams, Simulator, SpeedClamp, State, Vec2};
 
-/// Log-uniform in `[lo, hi]`.
-fn log_uniform(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
-    (lo.ln()..hi.ln()).prop_map(f64::exp)
-}
+// The crate's own strategies (feature `proptest-support`), so that what users property-test
+// with is what the invariants below are tested on.
+use shepherd_sim::proptest::{Rollout, log_uniform, params_spread, point, rollout};
 
-fn options() -> impl Strategy<Value = (Boundary, SpeedClamp, Integrator, InteractionEval)> {
-    (
-        prop_oneof![Just(Boundary::Clamp), Just(Boundary::Unbounded)],
-        prop_oneof![Just(SpeedClamp::PerComponent), Just(SpeedClamp::Norm)],
-        prop_oneof![Just(Integrator::Explicit), Just(Integrator::SemiImplicit)],
-        prop_oneof![
-            Just(InteractionEval::Exact),
-            Just(InteractionEval::Auto { threshold: 0 }),
-            log_uniform(1e-300, 0.4).prop_map(|tolerance| InteractionEval::Cutoff { tolerance }),
-        ],
-    )
-}
-
-/// Valid parameters with every positive field log-uniform over `[10^-e, 10^e]` (`dt` narrower).
-fn params(e: f64) -> impl Strategy<Value = ModelParams> {
-    let w = 10f64.powf(e);
-    (
-        (
-            log_uniform(1e-6, 10.0),
-            log_uniform(1e-2, 1e4),
-            0.001f64..0.999,
-        ),
-        (
-            log_uniform(1.0 / w, w),
-            log_uniform(1.0 / w, w),
-            log_uniform(1.0 / w, w),
-        ),
-        (
-            log_uniform(1.0 / w, w),
-            log_uniform(1.0 / w, w),
-            log_uniform(1.0 / w, w),
-        ),
-        log_uniform(1.0 / w, w),
-        options(),
-    )
-        .prop_map(
-            |((dt, l, g), (v_max_t, v_max_h, sigma), (zeta, beta, c), lambda, (b, s, i, ie))| {
-                ModelParams {
-                    dt,
-                    l,
-                    rho_g: g * l,
-                    v_max_t,
-                    v_max_h,
-                    sigma,
-                    zeta,
-                    beta,
-                    c,
-                    lambda,
-                    boundary: b,
-                    speed_clamp: s,
-                    integrator: i,
-                    interaction: ie,
-                }
-            },
-        )
-}
-
-fn point(scale: f64) -> impl Strategy<Value = Vec2> {
-    (-scale..scale, -scale..scale).prop_map(|(x, y)| Vec2::new(x, y))
-}
-
-/// A command: mostly moderate, sometimes huge (up to 1e250, where the norm overflows).
-fn command() -> impl Strategy<Value = Vec2> {
-    prop_oneof![
-        4 => point(50.0),
-        1 => (log_uniform(1e-3, 1e250), 0.0..std::f64::consts::TAU)
-            .prop_map(|(r, a)| Vec2::new(r * a.cos(), r * a.sin())),
-    ]
-}
-
-/// A state of up to `nmax` herders and `mmax` targets in `[-1.5L, 1.5L]²` (outside the box too),
-/// with some herders exactly on targets and some herders on each other.
-fn state(nmax: usize, mmax: usize, l: f64) -> impl Strategy<Value = State> {
-    let s = 1.5 * l;
-    (
-        prop::collection::vec(point(s), 0..=nmax),
-        prop::collection::vec((point(s), point(2.0)), 0..=mmax),
-        prop::collection::vec(
-            (any::<prop::sample::Index>(), any::<prop::sample::Index>()),
-            0..4,
-        ),
-    )
-        .prop_map(|(mut h, tv, coincide)| {
-            let (t, v): (Vec<Vec2>, Vec<Vec2>) = tv.into_iter().unzip();
-            for (a, b) in coincide {
-                if !h.is_empty() && !t.is_empty() {
-                    let j = a.index(h.len());
-                    h[j] = t[b.index(t.len())];
-                }
-                if h.len() >= 2 {
-                    let (j, k) = (a.index(h.len()), b.index(h.len()));
-                    h[k] = h[j];
-                }
-            }
-            State {
-                herders: h,
-                targets: t,
-                velocities: v,
-            }
-        })
-}
-
-fn params_and_state(
-    e: f64,
-    nmax: usize,
-    mmax: usize,
-) -> impl Strategy<Value = (ModelParams, State, Vec<Vec<Vec2>>, u64)> {
-    params(e).prop_flat_map(move |p| {
-        state(nmax, mmax, p.l).prop_flat_map(move |s| {
-            let n = s.num_herders();
-            (
-                Just(p),
-                Just(s),
-                prop::collection::vec(prop::collection::vec(command(), n), 1..6),
-                any::<u64>(),
-            )
-        })
-    })
+/// A model over `10^±e`, a state of up to `nmax` herders and `mmax` targets inside `±1.5 L`
+/// (outside the box too, some agents coincident) and 1 to 5 steps of commands.
+fn params_and_state(e: f64, nmax: usize, mmax: usize) -> impl Strategy<Value = Rollout> {
+    rollout(params_spread(e), 0..=nmax, 0..=mmax, 1..6)
 }
 
 fn bits(s: &State) -> Vec<u64> {
@@ -151,7 +34,7 @@ proptest! {
     /// nothing is ever NaN or inf, for parameters spread over 12 orders of magnitude,
     /// coincident agents and huge commands.
     #[test]
-    fn clamps_hold_and_everything_stays_finite((p, mut s, us, seed) in params_and_state(6.0, 8, 24)) {
+    fn clamps_hold_and_everything_stays_finite(Rollout { params: p, state: mut s, commands: us, seed } in params_and_state(6.0, 8, 24)) {
         let mut sim = Simulator::new(p).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for u in &us {
@@ -232,7 +115,7 @@ proptest! {
 
     /// The same seed gives bit-identical trajectories (see also `other_seed_other_trajectory`).
     #[test]
-    fn determinism_per_seed((p, s0, us, seed) in params_and_state(3.0, 5, 12)) {
+    fn determinism_per_seed(Rollout { params: p, state: s0, commands: us, seed } in params_and_state(3.0, 5, 12)) {
         prop_assume!(s0.num_targets() > 0);
         let run = |seed: u64| {
             let mut sim = Simulator::new(p).unwrap();
@@ -250,7 +133,7 @@ proptest! {
     /// sizes, some large enough for the cell list).
     #[test]
     fn batched_equals_single(
-        p in params(2.0),
+        p in params_spread(2.0),
         episodes in prop::collection::vec((0usize..6, 0usize..20, any::<bool>(), any::<u64>()), 1..6),
         steps in 1usize..4,
     ) {
