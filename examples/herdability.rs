@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! cargo run --release --example herdability -- --out out/herdability            # the default grid
+//! cargo run --release --example herdability -- --herders 1,2,3,5,8,10,15,20 --targets 1,2,5,10,20,50,100,200  # the full one
 //! cargo run --release --example herdability -- --quick --out out/herd-quick      # CI's small grid
 //! cargo run --release --example herdability -- --shard 2/4 --out out/herd        # one shard of four
 //! cargo run --release --example herdability -- --merge out/herd/shard-*.json --out out/herd
@@ -40,10 +41,10 @@ struct Args {
     #[arg(long, value_delimiter = ',', default_value = "learned,p2p,voronoi")]
     policies: Vec<String>,
     /// Herder numbers n.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,8,10,15,20")]
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3,5,10")]
     herders: Vec<usize>,
     /// Target numbers m.
-    #[arg(long, value_delimiter = ',', default_value = "1,2,5,10,20,50,100,200")]
+    #[arg(long, value_delimiter = ',', default_value = "1,2,5,10,20,50")]
     targets: Vec<usize>,
     /// Episodes per cell.
     #[arg(long, default_value_t = 50)]

@@ -26,8 +26,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    DrivingController, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing, Sticky,
-    TargetOrder, TargetSelector, ValidationConfig, validate,
+    DrivingController, FirstVisible, HysteresisSelector, MlpDriver, MlpSelector, Scenario, Sensing,
+    Sticky, TargetOrder, TargetSelector, ValidationConfig, validate,
 };
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
 use shepherd_rl::sim::{InitialCondition, RadiusLaw};
@@ -80,6 +80,10 @@ struct Args {
     /// only then (a commitment rule; not in the paper, which re-selects every n_w steps).
     #[arg(long, default_value_t = false)]
     sticky: bool,
+    /// Learned selectors only: keep the last target while its Q-value is within this fraction
+    /// (0–1) of the sensed Q-values' spread from the best (HysteresisSelector; not in the paper).
+    #[arg(long)]
+    switch_margin: Option<f64>,
     /// Order of the sensed targets in the observation: index (the paper's) or farthest-first
     /// (descending distance from the goal; not in the paper; for networks trained with it).
     #[arg(long, default_value = "index")]
@@ -123,6 +127,7 @@ struct Summary {
     sensing: String,
     target_order: String,
     sticky: bool,
+    switch_margin: Option<f64>,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -281,13 +286,30 @@ fn run() -> Result<()> {
     bar.set_style(ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({eta} left)",
     )?);
+    if args.switch_margin.is_some() && args.sticky {
+        bail!("--switch-margin and --sticky are two commitment rules; choose one");
+    }
+    let hysteresis = match (&selector, args.switch_margin) {
+        (Selector::Net(n), Some(margin)) => {
+            let (n_hat, m_hat) = n.sizes();
+            Some(HysteresisSelector::new(
+                n.network().clone(),
+                n_hat,
+                m_hat,
+                margin,
+            )?)
+        }
+        (_, Some(_)) => bail!("--switch-margin needs a learned selector (a network)"),
+        _ => None,
+    };
     let seed = args.seed;
     let sticky = args.sticky;
     let make = |i: u64| -> (Box<dyn TargetSelector>, Box<dyn DrivingController>) {
-        let s: Box<dyn TargetSelector> = match &selector {
-            Selector::Net(n) => Box::new(n.clone()),
-            Selector::First => Box::new(FirstVisible),
-            Selector::Heuristic(k) => k.build(seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+        let s: Box<dyn TargetSelector> = match (&selector, &hysteresis) {
+            (_, Some(h)) => Box::new(h.clone()),
+            (Selector::Net(n), None) => Box::new(n.clone()),
+            (Selector::First, None) => Box::new(FirstVisible),
+            (Selector::Heuristic(k), None) => k.build(seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
         };
         let s: Box<dyn TargetSelector> = if sticky { Box::new(Sticky::new(s)) } else { s };
         let d: Box<dyn DrivingController> = match &driver {
@@ -314,6 +336,7 @@ fn run() -> Result<()> {
         sensing: cfg.sensing.name().into(),
         target_order: cfg.target_order.name().into(),
         sticky: args.sticky,
+        switch_margin: args.switch_margin,
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,

@@ -136,13 +136,15 @@ pub struct GridConfig {
 }
 
 impl Default for GridConfig {
-    /// The default grid on the 10h100t law (unbounded plane, radius-uniform disc,
-    /// `N_h = 20000`), the radius growing as √m, 50 episodes per cell.
+    /// The default grid on the 10h100t law (unbounded plane, radius-uniform disc,
+    /// `N_h = 20000`), the radius growing as √m, 50 episodes per cell: n ∈ {1, 2, 3, 5, 10} ×
+    /// m ∈ {1, 2, 5, 10, 20, 50}, which fits in 30 minutes on 2 cores for the three default
+    /// policies (the full n ∈ {1, …, 20} × m ∈ {1, …, 200} grid costs hours: docs/HERDABILITY.md).
     fn default() -> Self {
         GridConfig {
             policies: vec!["learned".into(), "p2p".into(), "voronoi".into()],
-            herders: vec![1, 2, 3, 5, 8, 10, 15, 20],
-            targets: vec![1, 2, 5, 10, 20, 50, 100, 200],
+            herders: vec![1, 2, 3, 5, 10],
+            targets: vec![1, 2, 5, 10, 20, 50],
             episodes: 50,
             seed: 0,
             radius: DiscRadius::Sqrt {
@@ -603,18 +605,25 @@ fn unit_file(dir: &Path, key: &CellKey, unit: &Unit) -> PathBuf {
     ))
 }
 
+/// A finished unit on disk: reused by any later sweep whose cell has the same environment,
+/// policy, seed and episode range (a grid may grow or shrink around it).
 #[derive(Serialize, Deserialize)]
 struct UnitFile {
-    grid: GridConfig,
-    result: UnitResult,
+    env: EnvConfig,
+    policy: String,
+    seed: u64,
+    first: u64,
+    count: u64,
+    episodes: Vec<EpisodeResult>,
 }
 
 /// Progress of a shard: called after every finished unit with the episodes it ran.
 pub type Progress<'a> = dyn Fn(u64) + Sync + 'a;
 
 /// Runs this shard's units: their episodes in parallel on rayon's pool. With `units_dir`, each
-/// finished unit is written there atomically (one JSON file) and units already there (from a
-/// killed run of the same grid) are read back instead of run again.
+/// finished unit is written there atomically (one JSON file), and units already there (from a
+/// killed run, or any sweep with the same cell environment, policy, seed and episode range) are
+/// read back instead of run again.
 pub fn run_shard(
     grid: &GridConfig,
     shard: Shard,
@@ -649,20 +658,24 @@ pub fn run_shard(
     };
     let run_unit = |unit: &Unit| -> Result<UnitResult, HerdabilityError> {
         let key = &cells[unit.cell];
-        let path = units_dir.map(|d| unit_file(d, key, unit));
-        if let Some(p) = &path
-            && let Ok(bytes) = std::fs::read(p)
-            && let Ok(f) = serde_json::from_slice::<UnitFile>(&bytes)
-            && f.grid == *grid
-            && f.result.unit == *unit
-        {
-            progress(unit.count);
-            return Ok(f.result);
-        }
         let policy = Policy::parse(&key.policy)?;
         let cfg = grid
             .cell_config(&policy, key.herders, key.targets)
             .map_err(|m| config_err("policies", m))?;
+        let path = units_dir.map(|d| unit_file(d, key, unit));
+        if let Some(p) = &path
+            && let Ok(bytes) = std::fs::read(p)
+            && let Ok(f) = serde_json::from_slice::<UnitFile>(&bytes)
+            && (f.env == cfg && f.policy == key.policy && f.seed == grid.seed)
+            && (f.first, f.count) == (unit.first, unit.count)
+        {
+            progress(unit.count);
+            return Ok(UnitResult {
+                cell: key.clone(),
+                unit: *unit,
+                episodes: f.episodes,
+            });
+        }
         let nets_ref = nets.as_ref();
         let episodes: Result<Vec<EpisodeResult>, HerdabilityError> = (unit.first
             ..unit.first + unit.count)
@@ -687,8 +700,12 @@ pub fn run_shard(
         };
         if let Some(p) = &path {
             let file = UnitFile {
-                grid: grid.clone(),
-                result: result.clone(),
+                env: cfg,
+                policy: key.policy.clone(),
+                seed: grid.seed,
+                first: unit.first,
+                count: unit.count,
+                episodes: result.episodes.clone(),
             };
             let bytes = serde_json::to_vec(&file).map_err(|e| io_err(p, e))?;
             crate::dqn::checkpoint::write_atomic(p, &bytes).map_err(|e| io_err(p, e))?;

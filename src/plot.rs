@@ -388,6 +388,8 @@ impl Heatmap {
             .disable_mesh()
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
+            .axis_desc_style(("sans-serif", 16))
+            .label_style(("sans-serif", 14))
             .x_labels(nc * 2 + 1)
             .y_labels(nr * 2 + 1)
             .x_label_formatter(&move |x| label_at(&cols, *x))
@@ -457,6 +459,8 @@ impl Heatmap {
             .disable_mesh()
             .disable_x_axis()
             .y_desc(&self.colour_label)
+            .axis_desc_style(("sans-serif", 15))
+            .label_style(("sans-serif", 13))
             .y_labels(6)
             .y_label_formatter(&|y| {
                 format!("{y:.3}")
@@ -543,11 +547,18 @@ where
         .configure_mesh()
         .x_desc(&fig.x_label)
         .y_desc(&fig.y_label)
+        .axis_desc_style(("sans-serif", 16))
+        .label_style(("sans-serif", 14))
+        .x_label_formatter(&|x| format!("{x}"))
+        .y_label_formatter(&|y| format!("{y}"))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(|e| err(path, e))?;
-    for s in &fig.series {
+    let count = fig.series.len() as u32;
+    for (i, s) in fig.series.iter().enumerate() {
         let c = RGBColor(s.color.0, s.color.1, s.color.2);
+        // Earlier series drawn wider, so a later one on the same points stays visible inside it.
+        let width = 2 * (count - i as u32) + 1;
         let p: Vec<(f64, f64)> = s
             .points
             .iter()
@@ -555,12 +566,12 @@ where
             .filter(|&(x, y)| x > 0.0 && y > 0.0)
             .collect();
         chart
-            .draw_series(p.iter().map(|&q| Circle::new(q, 4, c.filled())))
+            .draw_series(p.iter().map(|&q| Circle::new(q, width + 2, c.filled())))
             .map_err(|e| err(path, e))?;
         let anno = chart
             .draw_series(LineSeries::new(
                 p.iter().copied(),
-                c.stroke_width(if s.dots { 0 } else { 2 }),
+                c.stroke_width(if s.dots { 0 } else { width }),
             ))
             .map_err(|e| err(path, e))?;
         if !s.label.is_empty() {

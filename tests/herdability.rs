@@ -82,7 +82,24 @@ fn a_partial_run_resumes_from_its_unit_files() {
         merge(&[first]).unwrap().without_wall_times(),
         merge(&[second]).unwrap().without_wall_times()
     );
-    // A unit file of another grid is not reused.
+    // A grown grid reuses the unit files of the cells it shares (shown by tampering with one).
+    let f = dir.join("p2p_n2_m5_e0-2.json");
+    let text = std::fs::read_to_string(&f).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for e in v["episodes"].as_array_mut().unwrap() {
+        e["steps"] = serde_json::json!(123_456);
+    }
+    std::fs::write(&f, serde_json::to_vec(&v).unwrap()).unwrap();
+    let grown = GridConfig {
+        herders: vec![1, 2, 3, 4],
+        ..grid.clone()
+    };
+    let c = merge(&[run_shard(&grown, Shard::WHOLE, Some(&dir), |_| {}).unwrap()]).unwrap();
+    let cell = c.cell("p2p", 2, 5).unwrap();
+    assert!(cell.mean_steps.unwrap() > 40_000.0, "{cell:?}");
+    assert_eq!(c.cell("p2p", 4, 7).unwrap().episodes, 5);
+    std::fs::remove_file(&f).unwrap();
+    // A unit file of another seed is not reused.
     let other = GridConfig {
         seed: 1,
         ..grid.clone()

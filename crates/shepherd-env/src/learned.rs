@@ -94,6 +94,11 @@ impl MlpSelector {
         })
     }
 
+    /// The network.
+    pub fn network(&self) -> &PlainMlp {
+        &self.mlp
+    }
+
     /// `(n̂, m̂)` this network was built for.
     pub fn sizes(&self) -> (usize, usize) {
         let m_hat = self.mlp.output_dim();
@@ -105,5 +110,86 @@ impl TargetSelector for MlpSelector {
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let slot = self.mlp.argmax_with(view.obs, &mut self.scratch).ok()?;
         view.visible_targets.get(slot).copied()
+    }
+}
+
+/// The selection network with a switching margin (not in the paper, an option against
+/// dithering): herder `j` keeps the target it chose last while that target is still sensed and
+/// outside the goal region and its Q-value is within `margin · (max Q − min Q)` of the best
+/// sensed target's; otherwise it takes the network's greedy choice. `margin = 0` is the plain
+/// greedy network (up to ties); `margin = 1` keeps a target as long as [`crate::Sticky`] does.
+///
+/// ```
+/// use shepherd_env::{HysteresisSelector, HerderView, TargetSelector};
+/// use shepherd_env::plain_mlp::{Activation, Linear, PlainMlp};
+/// use shepherd_env::shepherd_sim::{ModelParams, State, Vec2};
+/// // A "network" whose Q-values are its inputs 2, 4 and 6 (the three sensed targets' x).
+/// let mut w = vec![0.0; 3 * 8];
+/// (w[2], w[8 + 4], w[16 + 6]) = (1.0, 1.0, 1.0);
+/// let net = PlainMlp::new(vec![Linear::new(8, 3, w, vec![0.0; 3]).unwrap()], Activation::Relu).unwrap();
+/// let t = vec![Vec2::new(10.0, 0.0), Vec2::new(9.0, 0.0), Vec2::new(8.0, 0.0)];
+/// let s = State::at_rest(vec![Vec2::new(0.0, 9.0)], t).unwrap();
+/// let p = ModelParams::default();
+/// let mut sel = HysteresisSelector::new(net, 1, 3, 0.5).unwrap();
+/// let view = |obs: &'static [f32]| HerderView {
+///     herder: 0, state: &s, params: &p, obs, visible_targets: &[0, 1, 2], visible_herders: &[],
+/// };
+/// let q = |a: f32, b: f32, c: f32| -> &'static [f32] { Box::leak(Box::new([0.0, 9.0, a, 0.0, b, 0.0, c, 0.0])) };
+/// assert_eq!(sel.select(&view(q(10.0, 9.0, 0.0))), Some(0)); // greedy
+/// assert_eq!(sel.select(&view(q(9.0, 10.0, 0.0))), Some(0)); // 9 ≥ 10 − 0.5·(10 − 0): keeps 0
+/// assert_eq!(sel.select(&view(q(3.0, 10.0, 0.0))), Some(1)); // 3 < 5: switches to the best
+/// ```
+#[derive(Debug, Clone)]
+pub struct HysteresisSelector {
+    mlp: PlainMlp,
+    scratch: Scratch,
+    margin: f32,
+    current: Vec<Option<usize>>,
+}
+
+impl HysteresisSelector {
+    /// Wraps a selection network (as [`MlpSelector::new`]) with a switching margin in `[0, 1]`.
+    pub fn new(mlp: PlainMlp, n_hat: usize, m_hat: usize, margin: f64) -> Result<Self, EnvError> {
+        if !(margin.is_finite() && (0.0..=1.0).contains(&margin)) {
+            return Err(crate::error::config(
+                "switch_margin",
+                format!("must be in [0, 1], got {margin}"),
+            ));
+        }
+        let MlpSelector { mlp, scratch } = MlpSelector::new(mlp, n_hat, m_hat)?;
+        Ok(HysteresisSelector {
+            mlp,
+            scratch,
+            margin: margin as f32,
+            current: Vec::new(),
+        })
+    }
+}
+
+impl TargetSelector for HysteresisSelector {
+    fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
+        let j = view.herder;
+        if self.current.len() <= j {
+            self.current.resize(j + 1, None);
+        }
+        let q = self.mlp.forward_with(view.obs, &mut self.scratch).ok()?;
+        let best = plain_mlp::argmax(q);
+        let (hi, lo) = q
+            .iter()
+            .fold((f32::NEG_INFINITY, f32::INFINITY), |(h, l), &v| {
+                (h.max(v), l.min(v))
+            });
+        let keep = self.current[j].and_then(|t| {
+            let slot = view.visible_targets.iter().position(|&v| v == t)?;
+            let outside = view
+                .state
+                .targets
+                .get(t)
+                .is_some_and(|p| p.norm() > view.params.rho_g);
+            (outside && q[slot] >= hi - self.margin * (hi - lo)).then_some(t)
+        });
+        let choice = keep.or_else(|| view.visible_targets.get(best).copied());
+        self.current[j] = choice;
+        choice
     }
 }

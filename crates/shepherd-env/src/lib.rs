@@ -35,7 +35,7 @@ pub use controller::{
 pub use cooperation::CooperationTracker;
 pub use driving::{DrivingConfig, DrivingEnv, DrivingStep};
 pub use error::EnvError;
-pub use learned::{MlpDriver, MlpSelector, driving_observation};
+pub use learned::{HysteresisSelector, MlpDriver, MlpSelector, driving_observation};
 pub use observation::{SelectionObserver, Sensing, TargetOrder};
 pub use record::{EpisodeRecord, Trajectory};
 pub use reward::DrivingReward;
