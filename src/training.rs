@@ -12,7 +12,8 @@ use serde::Serialize;
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
     CooperationTracker, DrivingController, EnvConfig, MlpDriver, MlpSelector, Scenario,
-    ShepherdingEnv, ValidationConfig, episode_rng, plain_mlp::PlainMlp, validate,
+    ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, episode_rng, plain_mlp::PlainMlp,
+    validate,
 };
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
@@ -51,6 +52,12 @@ pub struct SelectionArgs {
     /// (descending distance from the goal; not in the paper).
     #[arg(long, default_value = "index")]
     pub target_order: String,
+    /// Each herder keeps its target while that target is still sensed and outside the goal,
+    /// and the network is asked only then (the `Sticky` selector rule of `validate --sticky`,
+    /// during training and in the greedy evaluations; not in the paper). Every step's
+    /// transition is stored with the action the herder executed.
+    #[arg(long, default_value_t = false)]
+    pub sticky: bool,
     /// The unbounded plane and the initial disc of radius 60 of `--scenario 10h100t` (default:
     /// the paper's domain [−L, L]² and the disc of radius L/2).
     #[arg(long, default_value_t = false)]
@@ -523,8 +530,11 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         )?;
         let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);
         let last = loop {
-            for (a, o) in actions.iter_mut().zip(&obs) {
-                *a = agent.act(o)?;
+            for (j, (a, o)) in actions.iter_mut().zip(&obs).enumerate() {
+                *a = match args.sticky.then(|| held_slot(env, j)).flatten() {
+                    Some(slot) => slot,
+                    None => agent.act(o)?,
+                };
             }
             let k0 = env.info().step;
             let s = env.step(&actions)?;
@@ -583,14 +593,22 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         bar.inc(1);
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = export(&agent)?;
-            let selector = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
+            let net = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
+            let sticky = args.sticky;
+            let selector = move || -> Box<dyn TargetSelector> {
+                if sticky {
+                    Box::new(Sticky::new(net.clone()))
+                } else {
+                    Box::new(net.clone())
+                }
+            };
             let v = ValidationConfig {
                 episodes: args.eval_episodes,
                 seed: args.eval_seed,
                 threads: 1,
                 ..ValidationConfig::default()
             };
-            let s = validate(&eval_cfg, &v, |_| (selector.clone(), driver.clone()), || {})?;
+            let s = validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?;
             evals.push((ep + 1, s.success_rate, s.settling_time_mean, s.cm));
             if args.save_every_eval {
                 fs::write(
@@ -720,6 +738,19 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         decisions: agent.num_steps(),
         files,
     })
+}
+
+/// The slot (in herder `j`'s sensed list) of the target it chose last, if that target is still
+/// sensed and outside the goal region: what the `Sticky` rule keeps.
+fn held_slot<D: DrivingController>(env: &ShepherdingEnv<D>, j: usize) -> Option<usize> {
+    let t = env.choices().get(j).copied().flatten()?;
+    let slot = env.visible_targets(j).iter().position(|&v| v == t)?;
+    let outside = env
+        .state()
+        .targets
+        .get(t)
+        .is_some_and(|p| p.norm() > env.params().rho_g);
+    outside.then_some(slot)
 }
 
 /// The `main` of the selection trainers: parses [`SelectionArgs`] from the command line after
