@@ -40,6 +40,20 @@ pub enum SimError {
         /// Index of the agent.
         index: usize,
     },
+    /// A state coordinate is finite but beyond [`MAX_COORDINATE`](crate::MAX_COORDINATE)
+    /// (`±1e30`), where differences, squared distances or `f32` observations would overflow.
+    #[error(
+        "`{field}`[{index}] has a coordinate {value:e}, beyond the simulator's range ±{max:e} (shepherd_sim::MAX_COORDINATE)",
+        max = crate::MAX_COORDINATE
+    )]
+    OutOfRange {
+        /// Which array (`herders`, `targets` or `velocities`).
+        field: &'static str,
+        /// Index of the agent.
+        index: usize,
+        /// The offending coordinate.
+        value: f64,
+    },
 }
 
 /// Checks `value` is finite and `> 0`.

@@ -61,7 +61,7 @@ pub use error::SimError;
 pub use init::{InitialCondition, RadiusLaw};
 pub use params::{Boundary, Integrator, InteractionEval, ModelParams, SpeedClamp};
 pub use simulator::{Simulator, bound_speed};
-pub use state::State;
+pub use state::{MAX_COORDINATE, State};
 
 /// A 2-D vector (positions, velocities, commands), `f64`.
 pub type Vec2 = nalgebra::Vector2<f64>;

@@ -15,7 +15,8 @@
 //!   around 1 and every convention ([`conventions`]); [`paper_params`]: the paper's Table with
 //!   random conventions.
 //! - [`state`]: herders, targets and velocities in a square, with some herders exactly on
-//!   targets and on each other (the kernel's degenerate cases).
+//!   targets and on each other (the kernel's degenerate cases); [`state_anywhere`]: coordinates
+//!   over the whole accepted range, up to `±`[`MAX_COORDINATE`].
 //! - [`command`], [`commands`]: herder commands, mostly moderate, sometimes huge (up to `1e250`,
 //!   where a norm overflows); the simulator bounds them.
 //! - [`rollout`]: a model, a state inside `±1.5 L` and a few steps of commands, with a seed.
@@ -65,7 +66,9 @@ use ::proptest::collection::{SizeRange, vec};
 use ::proptest::prelude::*;
 use ::proptest::sample::Index;
 
-use crate::{Boundary, Integrator, InteractionEval, ModelParams, SpeedClamp, State, Vec2};
+use crate::{
+    Boundary, Integrator, InteractionEval, MAX_COORDINATE, ModelParams, SpeedClamp, State, Vec2,
+};
 
 /// An input that the simulator must reject, with the name its error must carry.
 #[derive(Debug, Clone, PartialEq)]
@@ -201,6 +204,36 @@ pub fn state(
         })
 }
 
+/// A coordinate anywhere in the accepted range: `0`, `±MAX_COORDINATE`, or `±` log-uniform
+/// over `[1e-300, MAX_COORDINATE]`.
+pub fn coordinate_anywhere() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        1 => Just(0.0),
+        1 => Just(MAX_COORDINATE),
+        1 => Just(-MAX_COORDINATE),
+        8 => (log_uniform(1e-300, MAX_COORDINATE), any::<bool>())
+            .prop_map(|(v, neg)| if neg { -v } else { v }),
+    ]
+}
+
+/// A valid state whose positions and velocities are spread over the whole range the
+/// simulator accepts ([`coordinate_anywhere`], up to `±`[`MAX_COORDINATE`]): the extreme end of
+/// what [`Simulator::step`](crate::Simulator::step) must step to a finite state.
+pub fn state_anywhere(
+    herders: impl Into<SizeRange>,
+    targets: impl Into<SizeRange>,
+) -> impl Strategy<Value = State> {
+    let p = || (coordinate_anywhere(), coordinate_anywhere()).prop_map(|(x, y)| Vec2::new(x, y));
+    (vec(p(), herders), vec((p(), p()), targets)).prop_map(|(herders, tv)| {
+        let (targets, velocities) = tv.into_iter().unzip();
+        State {
+            herders,
+            targets,
+            velocities,
+        }
+    })
+}
+
 /// One herder command: 4 in 5 in `[−50, 50]²`, 1 in 5 of magnitude log-uniform in
 /// `[1e-3, 1e250]` in a uniform direction (the norm of such a vector can overflow).
 pub fn command() -> impl Strategy<Value = Vec2> {
@@ -322,18 +355,25 @@ fn non_finite() -> impl Strategy<Value = f64> {
     prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)]
 }
 
-/// States that [`State::check`] rejects ([`Simulator::step`](crate::Simulator::step) checks
-/// their sizes), built
+/// States that [`State::check`] and [`Simulator::step`](crate::Simulator::step) reject, built
 /// from a valid [`state`] (1 to 4 herders, 1 to 8 targets) by one defect: one coordinate of a
-/// herder, target or velocity NaN or ±inf (culprit `herders`, `targets` or `velocities`), or
-/// one velocity too few or too many (culprit `velocities`).
+/// herder, target or velocity NaN, ±inf, or finite beyond `±`[`MAX_COORDINATE`] (up to
+/// `±1e308`; culprit `herders`, `targets` or `velocities`), or one velocity too few or too many
+/// (culprit `velocities`).
 pub fn invalid_state() -> impl Strategy<Value = Invalid<State>> {
     let coordinate = (
         state(1..=4, 1..=8, 100.0),
         0usize..3,
         any::<Index>(),
         any::<bool>(),
-        non_finite(),
+        prop_oneof![
+            non_finite(),
+            (
+                log_uniform(MAX_COORDINATE * (1.0 + 1e-9), 1e308),
+                any::<bool>()
+            )
+                .prop_map(|(v, neg)| if neg { -v } else { v }),
+        ],
     )
         .prop_map(|(mut s, which, i, y, bad)| {
             let (culprit, v) = match which {

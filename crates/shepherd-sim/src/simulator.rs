@@ -93,6 +93,10 @@ impl Simulator {
     /// list, per [`ModelParams::interaction`] and [`Simulator::cutoff_for`]. Bit-identical to the
     /// force inside `step`; allocation-free once `out` and the cell list are warm.
     ///
+    /// The inputs are not checked: the field is finite for coordinates within
+    /// `±`[`MAX_COORDINATE`](crate::MAX_COORDINATE) (what `step` accepts); beyond it the exact
+    /// sum can be NaN (a difference of positions overflowing to inf).
+    ///
     /// ```
     /// use shepherd_sim::{ModelParams, Simulator, Vec2};
     /// let mut sim = Simulator::new(ModelParams::default()).unwrap();
@@ -122,10 +126,15 @@ impl Simulator {
     /// Advances `state` by one step `Δt` with herder commands `controls` (one per herder; bounded
     /// by `V_max,H` here, so callers may pass raw commands).
     ///
-    /// Errors (nothing is modified): `controls.len() != n`, `velocities.len() != m`, or a
-    /// non-finite command. The state itself is not scanned for NaN/inf each step (that would
-    /// cost as much as the step at small sizes); states built by [`State::at_rest`] /
-    /// [`State::sample`] are checked, and [`State::check`] checks a hand-edited one.
+    /// Errors (nothing is modified, no random number is drawn): `controls.len() != n`,
+    /// `velocities.len() != m`, a non-finite command, or a state that [`State::check`] refuses
+    /// (a coordinate NaN, ±inf, or finite but beyond `±`[`MAX_COORDINATE`](crate::MAX_COORDINATE),
+    /// where a difference of positions could overflow to inf and the step to NaN).
+    ///
+    /// The bound the crate guarantees: from an accepted state, a model with the scales the
+    /// invariant tests cover (every positive parameter within `10^±6`, `Δt ≤ 10`) steps to a
+    /// finite state. On the unbounded plane agents can drift beyond the bound only after about
+    /// `1e30 / (V_max·Δt)` steps; the step after that is refused, never NaN.
     ///
     /// Allocation-free once warm: the exact path never allocates, and the cell list reuses its
     /// buffers (it grows only when a step needs more cells or herders than any before it).
@@ -270,7 +279,7 @@ fn force_on(
     }
 }
 
-/// The checks of [`Simulator::step`]: sizes, and finite commands.
+/// The checks of [`Simulator::step`]: sizes, finite commands, and the state's values.
 fn check_step_inputs(state: &State, controls: &[Vec2]) -> Result<(), SimError> {
     let n = state.herders.len();
     let m = state.targets.len();
@@ -297,7 +306,7 @@ fn check_step_inputs(state: &State, controls: &[Vec2]) -> Result<(), SimError> {
             index,
         });
     }
-    Ok(())
+    state.check_values()
 }
 
 /// Bounds `v` to `v_max` per component or by norm.

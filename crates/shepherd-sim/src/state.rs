@@ -7,6 +7,35 @@ use crate::Vec2;
 use crate::error::SimError;
 use crate::init::InitialCondition;
 
+/// The largest magnitude of a state coordinate (position or velocity component) that
+/// [`State::check`] and [`Simulator::step`](crate::Simulator::step) accept: `1e30`.
+///
+/// Far beyond any scene of the paper (its box is `[−100, 100]²`), and far enough inside the
+/// floating-point ranges that nothing derived from an accepted state overflows: a difference of
+/// two positions (`≤ 2e30`) and its square (`≤ 8e60`) are finite in `f64`, and a position or a
+/// difference converted to an `f32` observation (`f32::MAX ≈ 3.4e38`) is finite too. A finite
+/// state beyond it (say a herder at `−1e308` and a target at `+1e308`, whose difference is
+/// `inf`) is refused with [`SimError::OutOfRange`] naming the field and the agent, instead of
+/// stepping to NaN.
+///
+/// ```
+/// use shepherd_sim::{MAX_COORDINATE, SimError, State, Vec2};
+/// let far = |x: f64| State::at_rest(vec![Vec2::new(-x, 0.0)], vec![Vec2::new(x, 0.0)]);
+/// assert!(far(MAX_COORDINATE).is_ok());
+/// let e = far(1e308).unwrap_err();
+/// assert!(matches!(e, SimError::OutOfRange { field: "herders", index: 0, .. }), "{e}");
+/// ```
+pub const MAX_COORDINATE: f64 = 1e30;
+
+/// `true` when every coordinate is within `±MAX_COORDINATE` (`false` for NaN); branch-free, so
+/// the per-step check costs little next to the step.
+#[inline]
+fn within(v: &[Vec2]) -> bool {
+    v.iter().fold(true, |ok, p| {
+        ok & (p.x.abs() <= MAX_COORDINATE) & (p.y.abs() <= MAX_COORDINATE)
+    })
+}
+
 /// Positions of the `n` herders and positions and velocities of the `m` targets (f64).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct State {
@@ -56,7 +85,10 @@ impl State {
         self.targets.len()
     }
 
-    /// Checks that `velocities` matches `targets` and every value is finite.
+    /// Checks that `velocities` matches `targets` and every coordinate is finite
+    /// ([`SimError::NonFiniteValue`]) and within `±`[`MAX_COORDINATE`]
+    /// ([`SimError::OutOfRange`]); the first offending agent is named, herders before targets
+    /// before velocities.
     pub fn check(&self) -> Result<(), SimError> {
         if self.velocities.len() != self.targets.len() {
             return Err(SimError::SizeMismatch {
@@ -65,16 +97,44 @@ impl State {
                 got: self.velocities.len(),
             });
         }
+        self.check_values()
+    }
+
+    /// The value part of [`State::check`] (sizes not checked): a branch-free scan, and the
+    /// search for the culprit only when it fails (kept out of line, off the step's hot path).
+    #[inline]
+    pub(crate) fn check_values(&self) -> Result<(), SimError> {
+        if within(&self.herders) & within(&self.targets) & within(&self.velocities) {
+            Ok(())
+        } else {
+            Err(self.value_error())
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn value_error(&self) -> SimError {
         for (field, v) in [
             ("herders", &self.herders),
             ("targets", &self.targets),
             ("velocities", &self.velocities),
         ] {
-            if let Some(index) = v.iter().position(|p| !(p.x.is_finite() && p.y.is_finite())) {
-                return Err(SimError::NonFiniteValue { field, index });
+            for (index, p) in v.iter().enumerate() {
+                for value in [p.x, p.y] {
+                    if !value.is_finite() {
+                        return SimError::NonFiniteValue { field, index };
+                    }
+                    if value.abs() > MAX_COORDINATE {
+                        return SimError::OutOfRange {
+                            field,
+                            index,
+                            value,
+                        };
+                    }
+                }
             }
         }
-        Ok(())
+        SimError::Inconsistent("state value check failed without a culprit".into())
     }
 
     /// `true` when every target is within `rho_g` of the goal (`|T_i| ≤ ρ_G`).

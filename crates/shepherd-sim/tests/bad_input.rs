@@ -17,6 +17,7 @@ fn field_of(e: &SimError) -> Option<&'static str> {
         SimError::SizeMismatch { field, .. } | SimError::NonFiniteValue { field, .. } => {
             Some(field)
         }
+        SimError::OutOfRange { field, .. } => Some(field),
         SimError::Inconsistent(_) => None,
     }
 }
@@ -378,6 +379,104 @@ fn sensing_rejects_bad_herder_index() {
     assert!(out.is_empty());
 }
 
+/// Finite states beyond `MAX_COORDINATE` (a herder at −1e308 and a target at +1e308, whose
+/// difference overflows to inf: the step used to give NaN; positions beyond `f32` range) are
+/// refused with an error naming the field and agent, by `State::check` and by `step` (which
+/// then changes nothing), in every interaction mode.
+#[test]
+fn extreme_finite_states_are_refused() {
+    use shepherd_sim::MAX_COORDINATE;
+    let cases = [
+        (
+            vec![Vec2::new(-1e308, 0.0)],
+            vec![Vec2::new(1e308, 0.0)],
+            vec![Vec2::zeros()],
+            "herders",
+            0,
+        ),
+        (
+            vec![Vec2::zeros(); 2],
+            vec![Vec2::zeros(), Vec2::new(0.0, 1e39)],
+            vec![Vec2::zeros(); 2],
+            "targets",
+            1,
+        ),
+        (
+            vec![Vec2::zeros()],
+            vec![Vec2::zeros()],
+            vec![Vec2::new(-f64::MAX, 0.0)],
+            "velocities",
+            0,
+        ),
+        (
+            vec![Vec2::new(MAX_COORDINATE * 1.000001, 0.0)],
+            vec![],
+            vec![],
+            "herders",
+            0,
+        ),
+    ];
+    for interaction in [
+        InteractionEval::Exact,
+        InteractionEval::Cutoff { tolerance: 1e-12 },
+    ] {
+        let p = ModelParams {
+            boundary: Boundary::Unbounded,
+            interaction,
+            ..Default::default()
+        };
+        let mut sim = Simulator::new(p).unwrap();
+        for (herders, targets, velocities, field, index) in cases.clone() {
+            let s0 = State {
+                herders,
+                targets,
+                velocities,
+            };
+            let e = s0.check().unwrap_err();
+            assert!(
+                matches!(e, SimError::OutOfRange { field: f, index: i, .. } if f == field && i == index),
+                "{e}"
+            );
+            assert!(
+                e.to_string().contains(field) && e.to_string().contains("MAX_COORDINATE"),
+                "{e}"
+            );
+            let mut s = s0.clone();
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let u = vec![Vec2::zeros(); s.num_herders()];
+            assert_eq!(sim.step(&mut s, &u, &mut rng).unwrap_err(), e);
+            assert_eq!(s, s0);
+            assert_eq!(
+                sim.step_batch(
+                    std::slice::from_mut(&mut s),
+                    &u,
+                    std::slice::from_mut(&mut rng)
+                )
+                .unwrap_err(),
+                e
+            );
+        }
+    }
+    assert!(matches!(
+        State::at_rest(vec![Vec2::new(-1e308, 0.0)], vec![Vec2::new(1e308, 0.0)]),
+        Err(SimError::OutOfRange {
+            field: "herders",
+            index: 0,
+            ..
+        })
+    ));
+    // A disc too large for the range: sampling reports the first agent outside it.
+    let huge = InitialCondition::Square { half_width: 1e300 };
+    assert!(matches!(
+        State::sample(1, 1, &huge, &huge, &mut ChaCha8Rng::seed_from_u64(0)),
+        Err(SimError::OutOfRange {
+            field: "herders",
+            index: 0,
+            ..
+        })
+    ));
+}
+
 /// Extreme but finite states never panic: a herder far away (cell list grid over a huge,
 /// thin box), every agent on one point, huge commands in both clamp modes.
 #[test]
@@ -386,7 +485,7 @@ fn extreme_states_do_not_panic() {
         shepherd_sim::SpeedClamp::PerComponent,
         shepherd_sim::SpeedClamp::Norm,
     ] {
-        for far in [1e6, 1e12, 1e300, f64::MAX] {
+        for far in [1e6, 1e12, shepherd_sim::MAX_COORDINATE] {
             let p = ModelParams {
                 interaction: InteractionEval::Cutoff { tolerance: 1e-12 },
                 boundary: Boundary::Unbounded,
@@ -478,13 +577,10 @@ mod strategies {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let rng0 = rng.clone();
             let u = vec![shepherd_sim::Vec2::zeros(); s.num_herders()];
-            // `step` checks sizes, not values (see its docs).
-            if s0.velocities.len() != s0.targets.len() {
-                let e = sim.step(&mut s, &u, &mut rng).unwrap_err();
-                prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
-                prop_assert!(bitwise_eq(&s, &s0));
-                prop_assert_eq!(rng, rng0);
-            }
+            let e = sim.step(&mut s, &u, &mut rng).unwrap_err();
+            prop_assert!(e.to_string().contains(culprit), "{culprit}: {e}");
+            prop_assert!(bitwise_eq(&s, &s0));
+            prop_assert_eq!(rng, rng0);
         }
 
         #[test]

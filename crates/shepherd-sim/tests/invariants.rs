@@ -4,11 +4,16 @@ use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shepherd_sim::kernel::{kernel_weight, pair_repulsion};
-use shepherd_sim::{Boundary, InteractionEval, ModelParams, Simulator, SpeedClamp, State, Vec2};
+use shepherd_sim::{
+    Boundary, InteractionEval, MAX_COORDINATE, ModelParams, SimError, Simulator, SpeedClamp, State,
+    Vec2,
+};
 
 // The crate's own strategies (feature `proptest-support`), so that what users property-test
 // with is what the invariants below are tested on.
-use shepherd_sim::proptest::{Rollout, log_uniform, params_spread, point, rollout};
+use shepherd_sim::proptest::{
+    Rollout, conventions, log_uniform, params_spread, point, rollout, state_anywhere,
+};
 
 /// A model over `10^±e`, a state of up to `nmax` herders and `mmax` targets inside `±1.5 L`
 /// (outside the box too, some agents coincident) and 1 to 5 steps of commands.
@@ -166,6 +171,38 @@ proptest! {
 }
 
 proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// The bound the crate guarantees: a state with coordinates anywhere within
+    /// ±MAX_COORDINATE (herders at −1e30 and targets at +1e30 included) steps to a finite state,
+    /// with the paper's scales and every convention, and huge commands; a later step from a
+    /// state that drifted beyond the bound is refused.
+    #[test]
+    fn states_anywhere_in_range_step_to_finite_states(
+        conv in conventions(),
+        s in state_anywhere(0..6, 0..10),
+        us in prop::collection::vec(prop::collection::vec(shepherd_sim::proptest::command(), 6), 1..4),
+        seed in any::<u64>(),
+    ) {
+        let (boundary, speed_clamp, integrator, interaction) = conv;
+        let p = ModelParams { boundary, speed_clamp, integrator, interaction, ..Default::default() };
+        let mut sim = Simulator::new(p).unwrap();
+        let mut s = s;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = s.num_herders();
+        let finite = |s: &State| s.herders.iter().chain(&s.targets).chain(&s.velocities).all(|v| v.x.is_finite() && v.y.is_finite());
+        for (k, u) in us.iter().enumerate() {
+            match sim.step(&mut s, &u[..n], &mut rng) {
+                Ok(()) => prop_assert!(finite(&s), "{:?}", s),
+                // A step can carry an agent at the bound beyond it (a target at 1e30 with a
+                // velocity of 1e30); the next step is then refused, never NaN.
+                Err(e) => prop_assert!(k > 0 && matches!(e, SimError::OutOfRange { .. }), "step {k}: {e}"),
+            }
+        }
+    }
+}
+
+proptest! {
     #![proptest_config(ProptestConfig::with_cases(96))]
 
     /// The cell-list sum equals the exact sum within 1e-9 (the dropped force is below
@@ -194,11 +231,19 @@ proptest! {
             prop_assert!((a - b).amax() <= 1e-9, "exact {a:?} vs cell list {b:?}");
             prop_assert!((a - b).norm() <= n as f64 * 1e-12 + 1e-13);
         }
-        // And one step through each path agrees to the same order (clamps are 1-Lipschitz).
+        // And one step through each path agrees to the same order (clamps are 1-Lipschitz);
+        // a herder beyond MAX_COORDINATE is refused by both (the field above is unchecked).
         let (mut se, mut sc) = (s.clone(), s.clone());
         let u = vec![Vec2::zeros(); n];
-        exact.step(&mut se, &u, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
-        cut.step(&mut sc, &u, &mut ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let re = exact.step(&mut se, &u, &mut ChaCha8Rng::seed_from_u64(seed));
+        let rc = cut.step(&mut sc, &u, &mut ChaCha8Rng::seed_from_u64(seed));
+        if far.iter().any(|x| *x > MAX_COORDINATE) {
+            prop_assert!(matches!(re, Err(SimError::OutOfRange { field: "herders", .. })), "{re:?}");
+            prop_assert_eq!(rc, re);
+            return Ok(());
+        }
+        re.unwrap();
+        rc.unwrap();
         for (a, b) in se.velocities.iter().zip(&sc.velocities) {
             prop_assert!((a - b).amax() <= 1e-9 * base.c * base.dt);
         }
@@ -290,6 +335,11 @@ fn cell_list_with_a_far_herder_does_not_overflow() {
             );
         }
         let u = vec![Vec2::zeros(); 1];
-        auto.step(&mut s, &u, &mut r).unwrap();
+        let stepped = auto.step(&mut s, &u, &mut r);
+        if far > MAX_COORDINATE {
+            assert!(matches!(stepped, Err(SimError::OutOfRange { .. })));
+        } else {
+            stepped.unwrap();
+        }
     }
 }
