@@ -170,11 +170,11 @@ fn run() -> Result<()> {
     )?;
     let t = tables.into_inner().expect("workers done");
     println!(
-        "{} episodes: success {:.1} %, tau* {:.0}, CM {:.3}",
+        "{} episodes: success {:.1} %, tau* {}, CM {}",
         s.episodes,
         100.0 * s.success_rate,
-        s.settling_time_mean,
-        s.cm.unwrap_or(f64::NAN)
+        shepherd_rl::cli::num(s.settling_time_mean, 0),
+        shepherd_rl::cli::num(s.cm.unwrap_or(f64::NAN), 3)
     );
     let total: u64 = t.by_outside.iter().map(|c| c.steps).sum();
     let row = |label: String, c: &Cell| {

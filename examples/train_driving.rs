@@ -416,10 +416,10 @@ fn run() -> Result<()> {
             )?;
             bar.suspend(|| {
                 eprintln!(
-                    "eval after {} episodes: success {:.3}, tau* {:.0}{}{}",
+                    "eval after {} episodes: success {:.3}, tau* {}{}{}",
                     ep + 1,
                     s.success_rate,
-                    s.settling_time_mean,
+                    shepherd_rl::cli::num(s.settling_time_mean, 0),
                     p2p.map_or(String::new(), |p| format!(", P2P 2h5t success {p:.3}")),
                     if better { "  (best so far)" } else { "" }
                 )

@@ -350,7 +350,7 @@ fn run() -> Result<()> {
         commit: provenance.commit,
     };
     println!(
-        "{} driver={} selector={} n={} m={} episodes={} seed={}: success {:.1} %, tau* {:.0} ± {:.0}, CM {}, {:.1} s",
+        "{} driver={} selector={} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
         out.scenario,
         out.driver,
         out.selector,
@@ -359,9 +359,9 @@ fn run() -> Result<()> {
         out.episodes,
         out.seed,
         100.0 * out.success_rate,
-        out.settling_time_mean,
-        out.settling_time_std,
-        out.cm.map_or("-".into(), |c| format!("{c:.3}")),
+        shepherd_rl::cli::num(out.settling_time_mean, 0),
+        shepherd_rl::cli::num(out.settling_time_std, 0),
+        out.cm.map_or("–".into(), |c| format!("{c:.3}")),
         out.wall_s
     );
     if let Some(p) = &args.json {

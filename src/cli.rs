@@ -27,3 +27,19 @@ pub fn exit_on_error(result: anyhow::Result<()>) {
         std::process::exit(1);
     }
 }
+
+/// A number for a summary line with `decimals` digits, or "–" when there is nothing to report
+/// (NaN, e.g. the mean settling time of a run without a success).
+///
+/// ```
+/// use shepherd_rl::cli::num;
+/// assert_eq!(num(1970.4, 0), "1970");
+/// assert_eq!(num(f64::NAN, 0), "–");
+/// ```
+pub fn num(x: f64, decimals: usize) -> String {
+    if x.is_nan() {
+        "–".into()
+    } else {
+        format!("{x:.decimals$}")
+    }
+}

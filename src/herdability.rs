@@ -485,6 +485,9 @@ enum DriverChoice {
     Rule,
 }
 
+/// A boxed selector and driver for one episode.
+type Controllers = (Box<dyn TargetSelector>, Box<dyn DrivingController>);
+
 /// The shipped networks, loaded once per sweep.
 struct Networks {
     driving: PlainMlp,
@@ -553,7 +556,7 @@ impl Policy {
         cfg: &EnvConfig,
         seed: u64,
         episode: u64,
-    ) -> Result<(Box<dyn TargetSelector>, Box<dyn DrivingController>), HerdabilityError> {
+    ) -> Result<Controllers, HerdabilityError> {
         let need = || config_err("policies", "a learned policy needs the shipped networks");
         let selector: Box<dyn TargetSelector> = match self.selector {
             SelectorChoice::Learned => {

@@ -536,7 +536,7 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(&fig.title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(45)

@@ -631,11 +631,11 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             )?;
             bar.suspend(|| {
                 eprintln!(
-                    "eval after {} episodes: success {:.2}, tau* {:.0}, CM {}{}",
+                    "eval after {} episodes: success {:.2}, tau* {}, CM {}{}",
                     ep + 1,
                     s.success_rate,
-                    s.settling_time_mean,
-                    s.cm.map_or("-".into(), |c| format!("{c:.2}")),
+                    crate::cli::num(s.settling_time_mean, 0),
+                    s.cm.map_or("–".into(), |c| format!("{c:.2}")),
                     if better { "  (best so far)" } else { "" }
                 )
             });

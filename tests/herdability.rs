@@ -48,7 +48,7 @@ fn a_missing_shard_is_refused() {
         ..small_grid()
     };
     let part = run_shard(&grid, Shard::new(1, 2).unwrap(), None, |_| {}).unwrap();
-    let e = merge(&[part.clone()]).unwrap_err().to_string();
+    let e = merge(std::slice::from_ref(&part)).unwrap_err().to_string();
     assert!(e.contains("episodes"), "{e}");
     let e = merge(&[part.clone(), part]).unwrap_err().to_string();
     assert!(e.contains("twice"), "{e}");
