@@ -10,6 +10,29 @@
 //! - Protocols: [`validate`] (parallel, per-episode streams), [`Scenario`] presets,
 //!   [`protocol::driving_training_ics`].
 //! - Learned controllers with plain-Rust inference: [`MlpDriver`], [`MlpSelector`].
+//!
+//! An episode of the paper's 1h1t validation scenario with a hand-written driving controller
+//! (for the learned ones, see the `shepherd-policy` crate):
+//!
+//! ```
+//! use shepherd_env::shepherd_sim::Vec2;
+//! use shepherd_env::{DrivingController, FirstVisible, Scenario, ShepherdingEnv};
+//!
+//! /// Aims 1.5 behind the target, seen from the goal at the origin.
+//! struct Behind;
+//! impl DrivingController for Behind {
+//!     fn command(&mut self, herder: Vec2, target: Vec2, _velocity: Vec2) -> Vec2 {
+//!         (target + target.try_normalize(0.0).unwrap_or_else(Vec2::zeros) * 1.5 - herder) * 5.0
+//!     }
+//! }
+//!
+//! let mut env = ShepherdingEnv::new(Scenario::Driving1h1t.config(), Behind)?;
+//! env.reset(0)?; // the episode's seed
+//! let record = env.run_episode(&mut FirstVisible, 0)?;
+//! assert!(record.steps <= 2000); // N_h
+//! println!("success {}, tau* {:?}", record.success, record.settling_time);
+//! # Ok::<(), shepherd_env::EnvError>(())
+//! ```
 #![warn(missing_docs)]
 
 pub mod actions;

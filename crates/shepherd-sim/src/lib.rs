@@ -28,7 +28,7 @@
 //! ([`rand`], [`rand_chacha`], [`nalgebra`]): use them, and a `cargo add rand` that picks another
 //! major version cannot give a `ChaCha8Rng` that "does not implement `Rng`".
 //!
-//! Property tests: the feature `proptest-support` adds [`proptest`](mod@crate::proptest),
+//! Property tests: the feature `proptest-support` adds the module `shepherd_sim::proptest`:
 //! strategies for valid and deliberately invalid parameters, states and commands, to test code
 //! built on this crate (a controller, say) the way the crate tests itself.
 //!
