@@ -21,6 +21,7 @@ pub mod cli;
 pub mod herdability;
 pub mod plot;
 pub mod provenance;
+pub mod replay;
 pub mod training;
 
 /// The Rust snippets of the README's "Using the crates" section, compiled and run as doctests so
