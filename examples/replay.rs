@@ -104,7 +104,7 @@ struct Args {
     max_frames: u64,
     /// Automatic --every: at most about this many MB of embedded positions (4 bytes per agent
     /// per frame before base64).
-    #[arg(long, default_value_t = 24.0)]
+    #[arg(long, default_value_t = 12.0)]
     max_mb: f64,
     /// Viewer canvas side in pixels.
     #[arg(long, default_value_t = 720)]

@@ -650,8 +650,9 @@ pub fn render_frame(rec: &Recording, view: &View, f: usize, trail_frames: &[usiz
         }
     }
     let (hr, tr) = radii(rec.n, rec.m);
-    let (hr, tr) = (hr * view.size as f64 / 720.0, tr * view.size as f64 / 720.0);
-    let (hr, tr) = (hr.max(1.5), tr.max(1.0));
+    // The GIF is smaller than the viewer: scale the discs less than the canvas.
+    let k = view.size as f64 / 560.0;
+    let (hr, tr) = ((hr * k).max(2.0), (tr * k).max(1.0));
     for p in &rec.targets[f] {
         let q = view.to_pixel(*p);
         let col = if p[0].hypot(p[1]) < rec.rho_g {
@@ -799,7 +800,7 @@ const HTML_TEMPLATE: &str = r##"<!DOCTYPE html>
   #subtitle { font-size: 12px; color: #666; margin-bottom: 6px; font-family: monospace; }
   #wrap { display: flex; gap: 14px; align-items: flex-start; flex-wrap: wrap; }
   canvas { border: 1px solid #ccc; background: #fff; display: block; }
-  #panel { font-size: 13px; min-width: 250px; }
+  #panel { font-size: 13px; min-width: 250px; max-width: 330px; }
   #panel table td { padding: 1px 6px 1px 0; }
   #panel .v { font-family: monospace; font-weight: bold; }
   #controls { margin: 8px 0; display: flex; gap: 6px; align-items: center; flex-wrap: wrap; }
@@ -865,7 +866,7 @@ const HTML_TEMPLATE: &str = r##"<!DOCTYPE html>
   const canvas = document.getElementById("view");
   canvas.width = S; canvas.height = S;
   canvas.style.width = S + "px"; canvas.style.height = S + "px";
-  const ctx = canvas.getContext("2d", { alpha: false });
+  const ctx = canvas.getContext("2d", { alpha: false, willReadFrequently: m > 2000 });
   const $ = (id) => document.getElementById(id);
   const scrub = $("scrub"), playBtn = $("play"), speedSel = $("speed");
   scrub.max = String(F - 1);
@@ -924,16 +925,30 @@ const HTML_TEMPLATE: &str = r##"<!DOCTYPE html>
       ctx.stroke();
     }
     const tr = meta.target_radius, big = m > 2000;
-    for (const inGoal of [false, true]) {
-      ctx.beginPath();
+    if (big) {
+      // Crowds: write the targets' pixels straight into the image (a square of side 2·tr).
+      const img = ctx.getImageData(0, 0, S, S), px32 = new Uint32Array(img.data.buffer);
+      const abgr = (c) => (255 << 24 | c[2] << 16 | c[1] << 8 | c[0]) >>> 0;
+      const cin = abgr(meta.colors[4]), cout = abgr(meta.colors[3]), h = Math.round(tr);
       for (let i = 0; i < m; i++) {
         const x = wx(pos[b + 2 * (n + i)]), y = wx(pos[b + 2 * (n + i) + 1]);
-        if ((x * x + y * y < rho2) !== inGoal) continue;
-        const p = T[i];
-        if (big) { ctx.rect(p[0] - tr, p[1] - tr, 2 * tr, 2 * tr); }
-        else { ctx.moveTo(p[0] + tr, p[1]); ctx.arc(p[0], p[1], tr, 0, 2 * Math.PI); }
+        const c = x * x + y * y < rho2 ? cin : cout, p = T[i];
+        const x0 = Math.max(0, Math.round(p[0] - tr)), x1 = Math.min(S, Math.round(p[0] - tr) + 2 * h);
+        const y0 = Math.max(0, Math.round(p[1] - tr)), y1 = Math.min(S, Math.round(p[1] - tr) + 2 * h);
+        for (let yy = y0; yy < y1; yy++) for (let xx = x0; xx < x1; xx++) px32[yy * S + xx] = c;
       }
-      ctx.fillStyle = inGoal ? T_IN : T_OUT; ctx.fill();
+      ctx.putImageData(img, 0, 0);
+    } else {
+      for (const inGoal of [false, true]) {
+        ctx.beginPath();
+        for (let i = 0; i < m; i++) {
+          const x = wx(pos[b + 2 * (n + i)]), y = wx(pos[b + 2 * (n + i) + 1]);
+          if ((x * x + y * y < rho2) !== inGoal) continue;
+          const p = T[i];
+          ctx.moveTo(p[0] + tr, p[1]); ctx.arc(p[0], p[1], tr, 0, 2 * Math.PI);
+        }
+        ctx.fillStyle = inGoal ? T_IN : T_OUT; ctx.fill();
+      }
     }
     ctx.beginPath();
     const hr = meta.herder_radius;

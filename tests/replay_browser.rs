@@ -33,7 +33,14 @@ fn learned(cfg: &mut shepherd_rl::env::EnvConfig) -> (MlpSelector, MlpDriver) {
 
 /// A 10h100t P2P episode, shortened: rich enough (100 targets, lines to distinct targets) and fast.
 fn p2p_10h100t(horizon: u64, every: u64) -> Recording {
+    p2p(10, 100, horizon, every)
+}
+
+/// A P2P + local-rule episode of the 10h100t scenario resized to `n` × `m`.
+fn p2p(n: usize, m: usize, horizon: u64, every: u64) -> Recording {
     let mut cfg = Scenario::Large10h100t.config();
+    cfg.herders = n;
+    cfg.targets = m;
     cfg.horizon = horizon;
     let v = ValidationConfig {
         seed: 0,
@@ -112,7 +119,7 @@ fn gif_frames_are_the_recorded_states() {
     assert_eq!((w, h), (300, 300));
     assert_eq!(frames.len(), 12, "GIF frame count");
     let (hr, _) = radii(rec.n, rec.m);
-    let hr_px = (hr * 300.0 / 720.0).max(1.5);
+    let hr_px = (hr * 300.0 / 560.0).max(2.0);
     for (g, f) in [(0usize, expect[0]), (11, *expect.last().unwrap())] {
         let img = &frames[g];
         let at = |p: [f64; 2]| {
@@ -167,7 +174,11 @@ fn html_viewer_in_headless_chromium() {
         return;
     }
     let dir = out_dir("replay_browser");
-    let mut cases = vec![("p2p_10h100t", p2p_10h100t(600, 10))];
+    // 10 × 100, and a crowd (the viewer writes > 2000 targets straight into the image).
+    let mut cases = vec![
+        ("p2p_10h100t", p2p_10h100t(600, 10)),
+        ("p2p_20h2500t", p2p(20, 2500, 200, 2)),
+    ];
     let mut cfg = Scenario::Cooperative2h5t.config();
     let (sel, driver) = learned(&mut cfg);
     let v = ValidationConfig {
