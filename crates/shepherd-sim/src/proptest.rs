@@ -303,9 +303,13 @@ fn bad_value() -> impl Strategy<Value = f64> {
     ]
 }
 
-type Setter = fn(&mut ModelParams, f64);
+/// Sets one model parameter to a value (an entry of [`PARAM_FIELDS`]).
+pub type Setter = fn(&mut ModelParams, f64);
 
-const FIELDS: [(&str, Setter); 10] = [
+/// Every scalar model parameter that must be finite and positive, by the name its error
+/// carries, with a setter: what [`invalid_params`] corrupts, and what tests of the error paths
+/// iterate over.
+pub const PARAM_FIELDS: [(&str, Setter); 10] = [
     ("dt", |p, v| p.dt = v),
     ("l", |p, v| p.l = v),
     ("v_max_t", |p, v| p.v_max_t = v),
@@ -323,14 +327,15 @@ const FIELDS: [(&str, Setter); 10] = [
 /// name), a goal radius `ρ_G ≥ L` (culprit `rho_g`), or a cutoff tolerance outside `(0, 0.5)`
 /// (culprit `tolerance`).
 pub fn invalid_params() -> impl Strategy<Value = Invalid<ModelParams>> {
-    let field = (params_spread(3.0), 0..FIELDS.len(), bad_value()).prop_map(|(mut p, i, v)| {
-        let (name, set) = FIELDS[i];
-        set(&mut p, v);
-        Invalid {
-            value: p,
-            culprit: name,
-        }
-    });
+    let field =
+        (params_spread(3.0), 0..PARAM_FIELDS.len(), bad_value()).prop_map(|(mut p, i, v)| {
+            let (name, set) = PARAM_FIELDS[i];
+            set(&mut p, v);
+            Invalid {
+                value: p,
+                culprit: name,
+            }
+        });
     let goal = (params_spread(3.0), 1.0f64..10.0).prop_map(|(p, f)| Invalid {
         value: ModelParams {
             rho_g: p.l * f,

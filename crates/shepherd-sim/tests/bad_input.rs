@@ -31,25 +31,10 @@ fn expect_field(r: Result<impl std::fmt::Debug, SimError>, field: &str, bad: f64
     assert!(e.to_string().contains(field));
 }
 
-type Setter = fn(&mut ModelParams, f64);
-
-const FIELDS: [(&str, Setter); 10] = [
-    ("dt", |p, v| p.dt = v),
-    ("l", |p, v| p.l = v),
-    ("v_max_t", |p, v| p.v_max_t = v),
-    ("v_max_h", |p, v| p.v_max_h = v),
-    ("rho_g", |p, v| p.rho_g = v),
-    ("sigma", |p, v| p.sigma = v),
-    ("zeta", |p, v| p.zeta = v),
-    ("beta", |p, v| p.beta = v),
-    ("c", |p, v| p.c = v),
-    ("lambda", |p, v| p.lambda = v),
-];
-
 #[test]
 fn every_model_field_is_validated_by_every_constructor() {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    for (field, set) in FIELDS {
+    for (field, set) in shepherd_sim::proptest::PARAM_FIELDS {
         for bad in BAD {
             let mut p = ModelParams::default();
             set(&mut p, bad);
