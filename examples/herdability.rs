@@ -127,7 +127,7 @@ fn run() -> Result<()> {
         let mine: u64 = units
             .iter()
             .enumerate()
-            .filter(|(i, _)| *i as u64 % shard.of == shard.k - 1)
+            .filter(|(i, _)| shard.owns(*i))
             .map(|(_, u)| u.count)
             .sum();
         eprintln!(

@@ -318,7 +318,8 @@ impl Shard {
         )
     }
 
-    fn owns(&self, unit_index: usize) -> bool {
+    /// Whether unit number `unit_index` (in [`GridConfig::units`] order) is this shard's.
+    pub fn owns(&self, unit_index: usize) -> bool {
         unit_index as u64 % self.of == self.k - 1
     }
 }
