@@ -182,6 +182,7 @@ pub struct PlainMlp {
     transposed: Vec<Vec<f32>>,
     activation: Activation,
     max_width: usize,
+    isa: Isa,
 }
 
 impl PartialEq for PlainMlp {
@@ -195,6 +196,8 @@ impl PartialEq for PlainMlp {
 pub struct Scratch {
     a: Vec<f32>,
     b: Vec<f32>,
+    idx: Vec<u32>,
+    val: Vec<f32>,
 }
 
 impl PlainMlp {
@@ -235,6 +238,7 @@ impl PlainMlp {
             transposed,
             activation,
             max_width,
+            isa: Isa::detected(),
         })
     }
 
@@ -345,6 +349,32 @@ impl PlainMlp {
         PlainMlp::new(layers, first.activation)
     }
 
+    /// The same network with its forward pass compiled for `isa` (by default the widest this CPU
+    /// runs, [`Isa::detected`]). Every variant gives bit-identical outputs; this is for
+    /// benchmarks and tests. An instruction set the CPU lacks is an error.
+    ///
+    /// ```
+    /// use plain_mlp::{Isa, PlainMlp};
+    /// let net = PlainMlp::seeded_uniform(&[4, 32, 3], 1).unwrap();
+    /// let x = [0.5, -1.0, 2.0, 0.0];
+    /// for isa in Isa::available() {
+    ///     let y = net.clone().with_isa(isa).unwrap().forward(&x).unwrap();
+    ///     assert_eq!(y, net.forward(&x).unwrap());
+    /// }
+    /// ```
+    pub fn with_isa(mut self, isa: Isa) -> Result<Self, MlpError> {
+        if !Isa::available().contains(&isa) {
+            return Err(MlpError::Invalid(format!("this CPU cannot run {isa:?}")));
+        }
+        self.isa = isa;
+        Ok(self)
+    }
+
+    /// The instruction set the forward pass uses.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
     /// The layers, in order.
     pub fn layers(&self) -> &[Linear] {
         &self.layers
@@ -388,12 +418,12 @@ impl PlainMlp {
         scratch.a.extend_from_slice(x);
         scratch.a.reserve(self.max_width);
         let last = self.layers.len() - 1;
-        let avx = has_avx();
+        let isa = self.isa;
         for (k, (l, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
             scratch.b.clear();
             scratch.b.extend_from_slice(&l.bias);
             let out = &mut scratch.b[..];
-            affine_accumulate(out, &scratch.a, wt, avx);
+            affine_accumulate(out, &scratch.a, wt, isa, &mut scratch.idx, &mut scratch.val);
             if k != last {
                 self.activation.apply(out);
             }
@@ -548,29 +578,177 @@ impl PlainMlp {
 /// Shape and values of one loaded tensor.
 type Tensor = (Vec<usize>, Vec<f32>);
 
-/// `out[o] += Σ_i x[i]·wt[i][o]`, summing over `i` in order for every `o` (so the result does not
-/// depend on the vector width), skipping inputs that are exactly zero (ReLU makes about half of
-/// them so; skipping changes at most the sign of an exact zero, never a comparison).
-///
-/// Outputs are processed in blocks of [`BLOCK`] held in registers across the whole input loop,
-/// so each weight is loaded once and each output once.
-#[inline(always)]
-fn affine_accumulate_portable(out: &mut [f32], x: &[f32], wt: &[f32]) {
-    let n = out.len();
-    let full = n - n % BLOCK;
-    for c0 in (0..full).step_by(BLOCK) {
-        let mut acc = [0.0f32; BLOCK];
-        acc.copy_from_slice(&out[c0..c0 + BLOCK]);
-        for (i, &xi) in x.iter().enumerate() {
-            if xi == 0.0 {
-                continue;
+/// The instruction set the layer kernel is compiled for, chosen once per process from what the
+/// CPU has. Every variant performs the same multiplies and adds in the same order (no FMA, no
+/// reassociation), so all give bit-identical results; only the vector width differs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Plain Rust, whatever the target's baseline vectorises to (SSE2 on x86-64).
+    Portable,
+    /// AVX: 8 lanes.
+    Avx,
+    /// AVX-512F: 16 lanes.
+    Avx512,
+}
+
+impl Isa {
+    /// The widest variant this CPU runs (checked once; [`Isa::Portable`] off x86-64).
+    /// `PLAIN_MLP_ISA=portable|avx|avx512` caps it (for benchmarks and tests); a value the CPU
+    /// cannot run, or an unknown one, is ignored.
+    pub fn detected() -> Isa {
+        use std::sync::OnceLock;
+        static ISA: OnceLock<Isa> = OnceLock::new();
+        *ISA.get_or_init(|| {
+            let best = Isa::available().last().copied().unwrap_or(Isa::Portable);
+            match std::env::var("PLAIN_MLP_ISA").as_deref() {
+                Ok("portable") => Isa::Portable,
+                Ok("avx") if best != Isa::Portable => Isa::Avx,
+                _ => best,
             }
-            let row = &wt[i * n + c0..i * n + c0 + BLOCK];
+        })
+    }
+
+    /// Every variant this CPU can run, narrowest first (always starts with [`Isa::Portable`]).
+    pub fn available() -> Vec<Isa> {
+        #[allow(unused_mut)]
+        let mut v = vec![Isa::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx") {
+                v.push(Isa::Avx);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+}
+
+/// Writes the indices and values of the non-zero entries of `x` (NaN counts as non-zero) into
+/// the front of `idx`/`val` and returns how many there are, without a data-dependent branch:
+/// ReLU zeroes about half of a hidden layer in no predictable pattern, and a branch per input
+/// costs more than the multiply-add it saves. The buffers grow to `x.len()` if shorter.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[inline]
+fn compact_nonzero(x: &[f32], idx: &mut Vec<u32>, val: &mut Vec<f32>, isa: Isa) -> usize {
+    if idx.len() < x.len() {
+        idx.resize(x.len(), 0);
+        val.resize(x.len(), 0.0);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512 {
+        // SAFETY: `Isa::Avx512` comes only from `Isa::available`, which found AVX-512F; the
+        // buffers hold at least `x.len()` values.
+        return unsafe { compact_nonzero_avx512(x, idx, val) };
+    }
+    let _ = isa;
+    compact_nonzero_portable(x, &mut idx[..x.len()], &mut val[..x.len()], 0, 0)
+}
+
+/// The scalar compaction of `x` into `idx`/`val` from position `k`, numbering inputs from
+/// `base`; returns the new count.
+#[inline(always)]
+fn compact_nonzero_portable(
+    x: &[f32],
+    idx: &mut [u32],
+    val: &mut [f32],
+    base: u32,
+    mut k: usize,
+) -> usize {
+    for (i, &xi) in x.iter().enumerate() {
+        idx[k] = base + i as u32;
+        val[k] = xi;
+        k += (xi != 0.0) as usize;
+    }
+    k
+}
+
+/// The compaction with AVX-512F compress-stores, 16 inputs at a time.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn compact_nonzero_avx512(x: &[f32], idx: &mut [u32], val: &mut [f32]) -> usize {
+    use std::arch::x86_64::*;
+    debug_assert!(idx.len() >= x.len() && val.len() >= x.len());
+    let chunks = x.len() / 16;
+    let mut k = 0usize;
+    let mut lanes = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let step = _mm512_set1_epi32(16);
+    let zero = _mm512_setzero_ps();
+    for c in 0..chunks {
+        // SAFETY: `c * 16 + 16 <= x.len()`; the stores write `count_ones(mask)` values at
+        // `k`, and `k + count_ones(mask) <= c * 16 + 16 <= x.len() <= idx.len(), val.len()`.
+        unsafe {
+            let v = _mm512_loadu_ps(x.as_ptr().add(c * 16));
+            // Not-equal, unordered: true for NaN, as `xi != 0.0` is.
+            let mask = _mm512_cmp_ps_mask::<_CMP_NEQ_UQ>(v, zero);
+            _mm512_mask_compressstoreu_ps(val.as_mut_ptr().add(k), mask, v);
+            _mm512_mask_compressstoreu_epi32(idx.as_mut_ptr().add(k).cast(), mask, lanes);
+            k += mask.count_ones() as usize;
+        }
+        lanes = _mm512_add_epi32(lanes, step);
+    }
+    let done = chunks * 16;
+    compact_nonzero_portable(&x[done..], idx, val, done as u32, k)
+}
+
+/// `out[o] += Σ_k val[k]·wt[idx[k]][o]` over the non-zero inputs `(idx, val)` in increasing
+/// index order, for every `o` (so the result does not depend on the vector width). Skipping the
+/// zero inputs changes at most the sign of an exact zero, never a comparison.
+///
+/// Outputs are processed in blocks of `B` held in registers across the whole input loop, so
+/// each weight is loaded once and each output once.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+#[inline(always)]
+fn affine_nonzero<const B: usize>(out: &mut [f32], idx: &[u32], val: &[f32], wt: &[f32]) {
+    let n = out.len();
+    let full = n - n % B;
+    for c0 in (0..full).step_by(B) {
+        let mut acc = [0.0f32; B];
+        acc.copy_from_slice(&out[c0..c0 + B]);
+        for (&i, &xi) in idx.iter().zip(val) {
+            let r = i as usize * n + c0;
+            let row = &wt[r..r + B];
             for (a, &w) in acc.iter_mut().zip(row) {
                 *a += xi * w;
             }
         }
-        out[c0..c0 + BLOCK].copy_from_slice(&acc);
+        out[c0..c0 + B].copy_from_slice(&acc);
+    }
+    if full < n {
+        let tail = &mut out[full..];
+        for (&i, &xi) in idx.iter().zip(val) {
+            let r = i as usize * n;
+            let row = &wt[r + full..r + n];
+            for (o, &w) in tail.iter_mut().zip(row) {
+                *o += xi * w;
+            }
+        }
+    }
+}
+
+/// `out[o] += Σ_i x[i]·wt[i][o]` in index order for every `o`, skipping exact zeros with a
+/// branch per input and block (the kernel for CPUs without AVX-512: on the shipped networks'
+/// activations it measured faster there than compacting the inputs first, see
+/// docs/PERFORMANCE.md).
+#[inline(always)]
+fn affine_branching(out: &mut [f32], x: &[f32], wt: &[f32]) {
+    const B: usize = 64;
+    let n = out.len();
+    let full = n - n % B;
+    for c0 in (0..full).step_by(B) {
+        let mut acc = [0.0f32; B];
+        acc.copy_from_slice(&out[c0..c0 + B]);
+        for (i, &xi) in x.iter().enumerate() {
+            if xi == 0.0 {
+                continue;
+            }
+            let row = &wt[i * n + c0..i * n + c0 + B];
+            for (a, &w) in acc.iter_mut().zip(row) {
+                *a += xi * w;
+            }
+        }
+        out[c0..c0 + B].copy_from_slice(&acc);
     }
     if full < n {
         let tail = &mut out[full..];
@@ -586,40 +764,47 @@ fn affine_accumulate_portable(out: &mut [f32], x: &[f32], wt: &[f32]) {
     }
 }
 
-/// Outputs per register block (8 AVX registers).
-const BLOCK: usize = 64;
-
-/// The same loop compiled for AVX (8 lanes). No FMA: a separate multiply and add round exactly
-/// as the portable path does, so results are bit-identical with and without AVX.
+/// [`affine_branching`] compiled for AVX (8 lanes, blocks of 64 outputs in 8 registers). No
+/// FMA: a separate multiply and add round exactly as the portable path does.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
-unsafe fn affine_accumulate_avx(out: &mut [f32], x: &[f32], wt: &[f32]) {
-    affine_accumulate_portable(out, x, wt)
+unsafe fn affine_branching_avx(out: &mut [f32], x: &[f32], wt: &[f32]) {
+    affine_branching(out, x, wt)
 }
 
+/// The loop compiled for AVX-512F (16 lanes, blocks of 256 outputs in 16 of its 32 registers). No FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn affine_nonzero_avx512(out: &mut [f32], idx: &[u32], val: &[f32], wt: &[f32]) {
+    affine_nonzero::<256>(out, idx, val, wt)
+}
+
+/// `out += x·wt` (`wt` is `[in][out]`), summing each output over the inputs in index order and
+/// skipping exact zeros; `idx`/`val` are scratch for the non-zero inputs.
 #[inline]
-fn affine_accumulate(out: &mut [f32], x: &[f32], wt: &[f32], avx: bool) {
+fn affine_accumulate(
+    out: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    isa: Isa,
+    idx: &mut Vec<u32>,
+    val: &mut Vec<f32>,
+) {
     debug_assert_eq!(wt.len(), x.len() * out.len());
-    #[cfg(target_arch = "x86_64")]
-    if avx {
-        // SAFETY: `avx` is true only when `has_avx()` found the feature on this CPU.
-        return unsafe { affine_accumulate_avx(out, x, wt) };
-    }
-    let _ = avx;
-    affine_accumulate_portable(out, x, wt)
-}
-
-/// Whether this CPU has AVX (checked once; always `false` off x86-64).
-fn has_avx() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::sync::OnceLock;
-        static AVX: OnceLock<bool> = OnceLock::new();
-        *AVX.get_or_init(|| std::arch::is_x86_feature_detected!("avx"))
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+    match isa {
+        // SAFETY: `Isa::Avx`/`Isa::Avx512` come only from `Isa::available`, which found the
+        // feature on this CPU.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => {
+            let k = compact_nonzero(x, idx, val, isa);
+            unsafe { affine_nonzero_avx512(out, &idx[..k], &val[..k], wt) }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx => unsafe { affine_branching_avx(out, x, wt) },
+        _ => {
+            let _ = (idx, val);
+            affine_branching(out, x, wt)
+        }
     }
 }
 
@@ -802,24 +987,41 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// AVX and portable kernels (and the zero-skipping) give bit-identical sums, for widths
+        /// Portable, AVX and AVX-512 kernels (and the zero-skipping) give bit-identical sums, for widths
         /// that are and are not multiples of the vector width, with ReLU-like zeros in the input.
         #[test]
         fn kernels_bit_identical(
-            x in proptest::collection::vec(proptest::prop_oneof![proptest::strategy::Just(0.0f32), -50.0f32..50.0], 1..40),
-            n in 1usize..70,
+            x in proptest::collection::vec(proptest::prop_oneof![proptest::strategy::Just(0.0f32), -50.0f32..50.0], 1..100),
+            n in 1usize..300,
             seed in 0u64..1000,
         ) {
             let mut next = lcg_uniform(seed);
             let wt: Vec<f32> = (0..x.len() * n).map(|_| next()).collect();
             let bias: Vec<f32> = (0..n).map(|_| next()).collect();
             let want = in_order(&bias, &x, &wt);
-            for avx in [false, true] {
+            let (mut idx, mut val) = (Vec::new(), Vec::new());
+            for isa in Isa::available() {
                 let mut out = bias.clone();
-                affine_accumulate(&mut out, &x, &wt, avx && has_avx());
+                affine_accumulate(&mut out, &x, &wt, isa, &mut idx, &mut val);
                 let a: Vec<u32> = out.iter().map(|v| (v + 0.0).to_bits()).collect();
                 let b: Vec<u32> = want.iter().map(|v| (v + 0.0).to_bits()).collect();
                 proptest::prop_assert_eq!(a, b);
+            }
+        }
+
+        /// Both compactions (AVX-512 compress-stores and the scalar loop) list the same non-zero
+        /// inputs (NaN included) in index order, into buffers longer or shorter than the input.
+        #[test]
+        fn compactions_agree(
+            x in proptest::collection::vec(proptest::prop_oneof![proptest::strategy::Just(0.0f32), proptest::strategy::Just(-0.0f32), proptest::strategy::Just(f32::NAN), -5.0f32..5.0], 0..90),
+            spare in 0usize..40,
+        ) {
+            let want: Vec<(u32, u32)> = x.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, v)| (i as u32, v.to_bits())).collect();
+            for isa in Isa::available() {
+                let (mut idx, mut val) = (vec![7; spare], vec![1.0; spare]);
+                let k = compact_nonzero(&x, &mut idx, &mut val, isa);
+                let got: Vec<(u32, u32)> = idx[..k].iter().zip(&val[..k]).map(|(&i, v)| (i, v.to_bits())).collect();
+                proptest::prop_assert_eq!(&got, &want, "{:?}", isa);
             }
         }
 
