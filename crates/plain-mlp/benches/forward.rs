@@ -3,10 +3,13 @@
 //! selection 14-512-256-5 (n̂ = 2, m̂ = 5). Weights are uniform in ±0.5/√fan_in (PyTorch's
 //! default scale), inputs are positions and velocities in the paper's raw units (|x| ≤ 50).
 //!
+//! Each shape is timed with every instruction set the CPU runs (`argmax/<shape>/<isa>`; all give
+//! bit-identical outputs).
+//!
 //! `cargo bench -p plain-mlp --bench forward`
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use plain_mlp::{PlainMlp, Scratch};
+use plain_mlp::{Isa, PlainMlp, Scratch};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -19,7 +22,7 @@ fn bench(c: &mut Criterion) {
         &[12, 512, 256, 5],
         &[14, 512, 256, 5],
     ] {
-        let mlp = PlainMlp::seeded_uniform(shape, 7).unwrap();
+        let net = PlainMlp::seeded_uniform(shape, 7).unwrap();
         let mut next = plain_mlp::lcg_uniform(11);
         let inputs: Vec<Vec<f32>> = (0..64)
             .map(|_| (0..shape[0]).map(|_| next() * 100.0).collect())
@@ -30,16 +33,19 @@ fn bench(c: &mut Criterion) {
             .map(|d| d.to_string())
             .collect::<Vec<_>>()
             .join("-");
-        let mut i = 0;
-        g.bench_function(BenchmarkId::from_parameter(name), |b| {
-            b.iter(|| {
-                i = (i + 1) % inputs.len();
-                black_box(
-                    mlp.argmax_with(black_box(&inputs[i]), &mut scratch)
-                        .unwrap(),
-                )
-            })
-        });
+        for isa in Isa::available() {
+            let mlp = net.clone().with_isa(isa).unwrap();
+            let mut i = 0;
+            g.bench_function(BenchmarkId::new(&name, format!("{isa:?}")), |b| {
+                b.iter(|| {
+                    i = (i + 1) % inputs.len();
+                    black_box(
+                        mlp.argmax_with(black_box(&inputs[i]), &mut scratch)
+                            .unwrap(),
+                    )
+                })
+            });
+        }
     }
     g.finish();
 }
