@@ -3,11 +3,15 @@
 //! busy machine wall-clock figures (criterion's) understate a core's throughput; the CPU-time
 //! figure is what one core delivers while it runs this thread. Same layouts as `benches/step.rs`.
 //!
-//! `cargo run --release -p shepherd-sim --example throughput [seconds per case]`
+//! Every case runs with both engines (`exact`, the reference, and `fast`, see
+//! `shepherd_sim::Engine`), back to back, so their ratio is measured under the same load.
+//!
+//! `cargo run --release -p shepherd-sim --example throughput [seconds per case] [case filter]`
+//! (the filter keeps the cases whose name contains it, e.g. `step_batch`).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use shepherd_sim::{InitialCondition, ModelParams, Simulator, State, Vec2};
+use shepherd_sim::{Engine, InitialCondition, ModelParams, Simulator, State, Vec2};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -48,27 +52,38 @@ fn main() {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(2.0);
+    let filter = std::env::args().nth(2).unwrap_or_default();
+    let engines = [("exact", Engine::Exact), ("fast", Engine::Fast)];
     println!(
-        "| case | layout | steps/s (wall) | target-steps/s (wall) | steps/s (CPU) | target-steps/s (CPU) |"
+        "| case | engine | layout | steps/s (wall) | target-steps/s (wall) | steps/s (CPU) | target-steps/s (CPU) |"
     );
-    println!("|---|---|---:|---:|---:|---:|");
-    let row = |case: &str, lay: &str, m: usize, (w, c, _): (f64, Option<f64>, u64)| {
+    println!("|---|---|---|---:|---:|---:|---:|");
+    let row = |case: &str, eng: &str, lay: &str, m: usize, (w, c, _): (f64, Option<f64>, u64)| {
         let c = c.unwrap_or(f64::NAN);
         println!(
-            "| {case} | {lay} | {w:.3e} | {:.3e} | {c:.3e} | {:.3e} |",
+            "| {case} | {eng} | {lay} | {w:.3e} | {:.3e} | {c:.3e} | {:.3e} |",
             w * m as f64,
             c * m as f64
         );
     };
     for &(n, m) in &[(1usize, 1usize), (2, 5), (10, 100), (100, 10_000)] {
-        for lay in ["spread", "close"] {
+        let case = format!("step ({n}, {m})");
+        if !case.contains(&filter) {
+            continue;
+        }
+        for (lay, &(eng, engine)) in ["spread", "close"]
+            .into_iter()
+            .flat_map(|l| engines.iter().map(move |e| (l, e)))
+        {
             let ic = match (lay, n) {
                 ("spread", _) => InitialCondition::validation(100.0),
                 (_, 100) => InitialCondition::Square { half_width: 50.0 },
                 _ => InitialCondition::Square { half_width: 3.0 },
             };
             let mut rng = ChaCha8Rng::seed_from_u64(1);
-            let mut sim = Simulator::new(ModelParams::default()).unwrap();
+            let mut sim = Simulator::new(ModelParams::default())
+                .unwrap()
+                .with_engine(engine);
             let s0 = State::sample(n, m, &ic, &ic, &mut rng).unwrap();
             let mut s = s0.clone();
             let u = vec![Vec2::zeros(); n];
@@ -81,17 +96,24 @@ fn main() {
                 sim.step(black_box(&mut s), black_box(&u), &mut rng)
                     .unwrap()
             });
-            row(&format!("step ({n}, {m})"), lay, m, r);
+            row(&case, eng, lay, m, r);
         }
     }
     let (e, n, m) = (256usize, 2usize, 5usize);
-    for lay in ["spread", "close"] {
+    let case = format!("step_batch {e} × (2, 5)");
+    for (lay, &(eng, engine)) in ["spread", "close"]
+        .into_iter()
+        .flat_map(|l| engines.iter().map(move |e| (l, e)))
+        .filter(|_| case.contains(&filter))
+    {
         let ic = if lay == "spread" {
             InitialCondition::validation(100.0)
         } else {
             InitialCondition::Square { half_width: 3.0 }
         };
-        let mut sim = Simulator::new(ModelParams::default()).unwrap();
+        let mut sim = Simulator::new(ModelParams::default())
+            .unwrap()
+            .with_engine(engine);
         let mut rngs: Vec<ChaCha8Rng> = (0..e as u64).map(ChaCha8Rng::seed_from_u64).collect();
         let states0: Vec<State> = rngs
             .iter_mut()
@@ -108,6 +130,6 @@ fn main() {
             sim.step_batch(black_box(&mut states), black_box(&u), &mut rngs)
                 .unwrap()
         });
-        row(&format!("step_batch {e} × (2, 5)"), lay, e * m, r);
+        row(&case, eng, lay, e * m, r);
     }
 }

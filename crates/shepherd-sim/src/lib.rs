@@ -12,6 +12,8 @@
 //! - [`Simulator::step`]: one step (allocation-free once warm); [`Simulator::step_batch`]: many
 //!   independent episodes in lockstep, bit-identical to stepping each alone;
 //!   [`Simulator::interaction_field`]: the repulsion on every target, as the step computes it.
+//! - [`Engine`]: [`Engine::Exact`] (the default, the reference bits) or [`Engine::Fast`] (the
+//!   same model with a vectorised logistic kernel, [`fast`], weights within `1e-15`).
 //! - [`kernel`]: `i^HT` (a herder exactly on a target exerts zero force); [`sensing`]:
 //!   k-nearest targets and herders with deterministic tie-breaking.
 //!
@@ -48,6 +50,7 @@ pub use rand;
 pub use rand_chacha;
 
 pub mod error;
+pub mod fast;
 pub mod init;
 pub mod kernel;
 pub mod params;
@@ -60,7 +63,7 @@ pub mod state;
 pub use error::SimError;
 pub use init::{InitialCondition, RadiusLaw};
 pub use params::{Boundary, Integrator, InteractionEval, ModelParams, SpeedClamp};
-pub use simulator::{Simulator, bound_speed};
+pub use simulator::{Engine, Simulator, bound_speed};
 pub use state::{MAX_COORDINATE, State};
 
 /// A 2-D vector (positions, velocities, commands), `f64`.

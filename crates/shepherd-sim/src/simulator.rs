@@ -6,6 +6,7 @@ use rand_distr::StandardNormal;
 
 use crate::Vec2;
 use crate::error::SimError;
+use crate::fast::{FastScratch, Isa, pair_repulsion_fast};
 use crate::kernel::pair_repulsion;
 use crate::params::{Boundary, Integrator, InteractionEval, ModelParams, SpeedClamp};
 use crate::state::State;
@@ -42,6 +43,53 @@ use crate::state::State;
 pub struct Simulator {
     params: ModelParams,
     grid: CellGrid,
+    engine: Engine,
+    isa: Isa,
+    fast: FastScratch,
+}
+
+/// How [`Simulator`] evaluates the herder → target repulsion. Not part of [`ModelParams`]: both
+/// engines step the same model, and draw the same random numbers in the same order.
+///
+/// - [`Engine::Exact`] (the default): the kernel as written, `½(1 − tanh(β(d − λ)/λ))` with the
+///   system `libm`'s `tanh`, target by target. Its trajectories are the reference (the golden
+///   tests pin their bits).
+/// - [`Engine::Fast`]: the algebraically identical logistic `1/(1 + e^{2β(d − λ)/λ})` with the
+///   crate's own `exp` ([`crate::fast`]), vectorised across targets (AVX-512F, AVX2 or portable,
+///   chosen at run time, see [`Isa`]), and across episodes in [`Simulator::step_batch`]. The
+///   same bits on every x86-64 whatever the vector width, and for `step` and `step_batch`; each
+///   kernel weight within `1e-15` of the exact one, so one step from the same state and RNG
+///   differs from an exact step by at most `c·Δt²·n·1e-15`-scale amounts in positions and
+///   `c·Δt·n·(2e-15 + …)` in velocities (`tests/fast.rs` states and checks the bound). Large
+///   herds (the cell list, [`InteractionEval`]) use the same fast weight, pair by pair.
+///
+/// ```
+/// use rand::SeedableRng;
+/// use rand_chacha::ChaCha8Rng;
+/// use shepherd_sim::{Engine, ModelParams, Simulator, State, Vec2};
+///
+/// let exact = Simulator::new(ModelParams::default()).unwrap();
+/// assert_eq!(exact.engine(), Engine::Exact);
+/// let mut fast = exact.clone().with_engine(Engine::Fast);
+/// let mut exact = exact;
+/// let s0 = State::at_rest(vec![Vec2::new(1.0, 0.0)], vec![Vec2::new(0.0, 0.5)]).unwrap();
+/// let (mut a, mut b) = (s0.clone(), s0);
+/// let mut ra = ChaCha8Rng::seed_from_u64(7);
+/// let mut rb = ra.clone();
+/// for _ in 0..100 {
+///     exact.step(&mut a, &[Vec2::zeros()], &mut ra).unwrap();
+///     fast.step(&mut b, &[Vec2::zeros()], &mut rb).unwrap();
+/// }
+/// // Same noise, kernels equal to rounding: the trajectories agree closely.
+/// assert!((a.targets[0] - b.targets[0]).norm() < 1e-9);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Engine {
+    /// The kernel with `libm`'s `tanh`, one target at a time (bit-for-bit the reference).
+    #[default]
+    Exact,
+    /// The logistic kernel with the crate's own `exp`, vectorised across targets and episodes.
+    Fast,
 }
 
 impl Simulator {
@@ -51,7 +99,41 @@ impl Simulator {
         Ok(Simulator {
             params,
             grid: CellGrid::default(),
+            engine: Engine::Exact,
+            isa: Isa::detected(),
+            fast: FastScratch::default(),
         })
+    }
+
+    /// The engine in use ([`Engine::Exact`] unless set).
+    pub fn engine(&self) -> Engine {
+        self.engine
+    }
+
+    /// Selects the engine for the following steps.
+    pub fn set_engine(&mut self, engine: Engine) {
+        self.engine = engine;
+    }
+
+    /// `self` with `engine` selected.
+    pub fn with_engine(mut self, engine: Engine) -> Self {
+        self.engine = engine;
+        self
+    }
+
+    /// The instruction set of [`Engine::Fast`]'s kernel ([`Isa::detected`] unless set).
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Selects the instruction set of [`Engine::Fast`]'s kernel, if this CPU runs it (returns
+    /// whether it does; otherwise nothing changes). Every variant gives the same bits.
+    pub fn set_isa(&mut self, isa: Isa) -> bool {
+        let ok = isa.is_available();
+        if ok {
+            self.isa = isa;
+        }
+        ok
     }
 
     /// The model parameters.
@@ -111,11 +193,28 @@ impl Simulator {
         }
         out.clear();
         let (beta, lambda) = (self.params.beta, self.params.lambda);
-        out.extend(
-            targets
-                .iter()
-                .map(|&t| force_on(t, herders, &self.grid, cutoff, beta, lambda)),
-        );
+        match (self.engine, cutoff) {
+            (Engine::Exact, _) => out.extend(
+                targets
+                    .iter()
+                    .map(|&t| force_on(t, herders, &self.grid, cutoff, beta, lambda)),
+            ),
+            (Engine::Fast, Some(rc)) => {
+                let s = 2.0 * beta / lambda;
+                out.extend(
+                    targets
+                        .iter()
+                        .map(|&t| self.grid.interaction_fast(t, rc, lambda, s)),
+                )
+            }
+            (Engine::Fast, None) => {
+                let s = 2.0 * beta / lambda;
+                self.fast.load_targets(targets.iter().copied());
+                self.fast.run_shared(self.isa, herders, lambda, s);
+                let f = &self.fast;
+                out.extend((0..targets.len()).map(|i| Vec2::new(f.fx[i], f.fy[i])));
+            }
+        }
     }
 
     /// The deterministic part of the target acceleration, `−ζV + c·i^HT(H, T)` (exact sum).
@@ -207,11 +306,16 @@ impl Simulator {
             check_step_inputs(s, &controls[off..off + n])?;
             off += n;
         }
-        let mut off = 0;
-        for (s, rng) in states.iter_mut().zip(rngs.iter_mut()) {
-            let n = s.num_herders();
-            self.step_unchecked(s, &controls[off..off + n], rng);
-            off += n;
+        match self.engine {
+            Engine::Exact => {
+                let mut off = 0;
+                for (s, rng) in states.iter_mut().zip(rngs.iter_mut()) {
+                    let n = s.num_herders();
+                    self.step_exact(s, &controls[off..off + n], rng);
+                    off += n;
+                }
+            }
+            Engine::Fast => self.step_batch_fast(states, controls, rngs),
         }
         Ok(())
     }
@@ -223,6 +327,130 @@ impl Simulator {
         controls: &[Vec2],
         rng: &mut R,
     ) {
+        match self.engine {
+            Engine::Exact => self.step_exact(state, controls, rng),
+            Engine::Fast => self.step_fast(state, controls, rng),
+        }
+    }
+
+    /// [`Engine::Fast`]'s step of one episode: the vectorised kernel over its targets (or the
+    /// cell list with the fast weight), then the same update and draws as [`Self::step_exact`].
+    fn step_fast<R: Rng + ?Sized>(&mut self, state: &mut State, controls: &[Vec2], rng: &mut R) {
+        let n = state.herders.len();
+        let m = state.targets.len();
+        let p = self.params;
+        let sqrt_dt = p.dt.sqrt();
+        let (lambda, s) = (p.lambda, 2.0 * p.beta / p.lambda);
+        match self.cutoff_for(n, m) {
+            Some(rc) => {
+                self.grid.build(&state.herders, rc);
+                let grid = &self.grid;
+                for (t, v) in state.targets.iter_mut().zip(state.velocities.iter_mut()) {
+                    let f = grid.interaction_fast(*t, rc, lambda, s);
+                    update_target(&p, sqrt_dt, t, v, f, rng);
+                }
+            }
+            None => {
+                let fast = &mut self.fast;
+                fast.load_targets(state.targets.iter().copied());
+                fast.run_shared(self.isa, &state.herders, lambda, s);
+                for (i, (t, v)) in state
+                    .targets
+                    .iter_mut()
+                    .zip(state.velocities.iter_mut())
+                    .enumerate()
+                {
+                    let f = Vec2::new(fast.fx[i], fast.fy[i]);
+                    update_target(&p, sqrt_dt, t, v, f, rng);
+                }
+            }
+        }
+        move_herders(&p, state, controls);
+    }
+
+    /// [`Engine::Fast`]'s batch: episodes that sum exactly are packed, a few hundred targets at
+    /// a time, into one structure-of-arrays block (lane = target, each lane carrying its own
+    /// episode's herders, padded with the target itself, which adds an exact `+0`), so one
+    /// kernel call serves many small episodes; then each episode draws its noise in order, as
+    /// [`Self::step_fast`] does. Episodes large enough for the cell list are stepped alone.
+    fn step_batch_fast<R: Rng>(&mut self, states: &mut [State], controls: &[Vec2], rngs: &mut [R]) {
+        /// Targets per packed block: the block's arrays stay in L1/L2.
+        const CHUNK: usize = 512;
+        let p = self.params;
+        let sqrt_dt = p.dt.sqrt();
+        let (lambda, s) = (p.lambda, 2.0 * p.beta / p.lambda);
+        let sizes = |st: &State| (st.num_herders(), st.num_targets());
+        let (mut e, mut off) = (0, 0);
+        while e < states.len() {
+            let (n, m) = sizes(&states[e]);
+            if self.cutoff_for(n, m).is_some() {
+                self.step_fast(&mut states[e], &controls[off..off + n], &mut rngs[e]);
+                off += n;
+                e += 1;
+                continue;
+            }
+            let (start, mut g, mut total, mut nmax) = (e, e, 0, 0);
+            while g < states.len() {
+                let (n, m) = sizes(&states[g]);
+                if self.cutoff_for(n, m).is_some() || (g > start && total + m > CHUNK) {
+                    break;
+                }
+                total += m;
+                nmax = nmax.max(n);
+                g += 1;
+            }
+            let group = &mut states[start..g];
+            let fast = &mut self.fast;
+            fast.load_targets(group.iter().flat_map(|st| st.targets.iter().copied()));
+            let len = fast.tx.len();
+            fast.hx.clear();
+            fast.hx.resize(nmax * len, 0.0);
+            fast.hy.clear();
+            fast.hy.resize(nmax * len, 0.0);
+            let mut i = 0;
+            for st in group.iter() {
+                let m = st.num_targets();
+                for j in 0..nmax {
+                    let (hx, hy) = (
+                        &mut fast.hx[j * len + i..j * len + i + m],
+                        &mut fast.hy[j * len + i..j * len + i + m],
+                    );
+                    match st.herders.get(j) {
+                        Some(h) => {
+                            hx.fill(h.x);
+                            hy.fill(h.y);
+                        }
+                        None => {
+                            hx.copy_from_slice(&fast.tx[i..i + m]);
+                            hy.copy_from_slice(&fast.ty[i..i + m]);
+                        }
+                    }
+                }
+                i += m;
+            }
+            fast.run_per_lane(self.isa, nmax, lambda, s);
+            let mut i = 0;
+            for (st, rng) in group.iter_mut().zip(rngs[start..g].iter_mut()) {
+                let n = st.num_herders();
+                for (k, (t, v)) in st
+                    .targets
+                    .iter_mut()
+                    .zip(st.velocities.iter_mut())
+                    .enumerate()
+                {
+                    let f = Vec2::new(fast.fx[i + k], fast.fy[i + k]);
+                    update_target(&p, sqrt_dt, t, v, f, rng);
+                }
+                move_herders(&p, st, &controls[off..off + n]);
+                i += st.num_targets();
+                off += n;
+            }
+            e = g;
+        }
+    }
+
+    /// [`Engine::Exact`]'s step: the reference, target by target.
+    fn step_exact<R: Rng + ?Sized>(&mut self, state: &mut State, controls: &[Vec2], rng: &mut R) {
         let n = state.herders.len();
         let m = state.targets.len();
         let p = self.params;
@@ -236,27 +464,47 @@ impl Simulator {
         let grid = &self.grid;
         for (t, v) in state.targets.iter_mut().zip(state.velocities.iter_mut()) {
             let f = force_on(*t, herders, grid, cutoff, beta, lambda);
-            let nx: f64 = rng.sample(StandardNormal);
-            let ny: f64 = rng.sample(StandardNormal);
-            let v_old = *v;
-            let mut v_new =
-                v_old + (f * p.c - v_old * p.zeta) * p.dt + Vec2::new(nx, ny) * (p.sigma * sqrt_dt);
-            v_new = bound_speed(p.speed_clamp, v_new, p.v_max_t);
-            let v_pos = match p.integrator {
-                Integrator::Explicit => v_old,
-                Integrator::SemiImplicit => v_new,
-            };
-            *t += v_pos * p.dt;
-            *v = v_new;
-            if p.boundary == Boundary::Clamp {
-                *t = clamp_box(*t, p.l);
-            }
+            update_target(&p, sqrt_dt, t, v, f, rng);
         }
-        for (h, u) in state.herders.iter_mut().zip(controls) {
-            *h += bound_speed(p.speed_clamp, *u, p.v_max_h) * p.dt;
-            if p.boundary == Boundary::Clamp {
-                *h = clamp_box(*h, p.l);
-            }
+        move_herders(&p, state, controls);
+    }
+}
+
+/// One target's Euler–Maruyama update with force `f`: two standard normals (x, then y), the
+/// velocity, its bound, the position, the box. Shared by both engines, so they differ only in `f`.
+#[inline(always)]
+fn update_target<R: Rng + ?Sized>(
+    p: &ModelParams,
+    sqrt_dt: f64,
+    t: &mut Vec2,
+    v: &mut Vec2,
+    f: Vec2,
+    rng: &mut R,
+) {
+    let nx: f64 = rng.sample(StandardNormal);
+    let ny: f64 = rng.sample(StandardNormal);
+    let v_old = *v;
+    let mut v_new =
+        v_old + (f * p.c - v_old * p.zeta) * p.dt + Vec2::new(nx, ny) * (p.sigma * sqrt_dt);
+    v_new = bound_speed(p.speed_clamp, v_new, p.v_max_t);
+    let v_pos = match p.integrator {
+        Integrator::Explicit => v_old,
+        Integrator::SemiImplicit => v_new,
+    };
+    *t += v_pos * p.dt;
+    *v = v_new;
+    if p.boundary == Boundary::Clamp {
+        *t = clamp_box(*t, p.l);
+    }
+}
+
+/// The herders' update: `H += bound(u)·Δt`, then the box.
+#[inline(always)]
+fn move_herders(p: &ModelParams, state: &mut State, controls: &[Vec2]) {
+    for (h, u) in state.herders.iter_mut().zip(controls) {
+        *h += bound_speed(p.speed_clamp, *u, p.v_max_h) * p.dt;
+        if p.boundary == Boundary::Clamp {
+            *h = clamp_box(*h, p.l);
         }
     }
 }
@@ -442,6 +690,17 @@ impl CellGrid {
 
     #[inline]
     fn interaction(&self, t: Vec2, rc: f64, beta: f64, lambda: f64) -> Vec2 {
+        self.interaction_with(t, rc, |t, h| pair_repulsion(t, h, beta, lambda))
+    }
+
+    /// [`Self::interaction`] with the fast engine's pair force (`s = 2β/λ`).
+    #[inline]
+    fn interaction_fast(&self, t: Vec2, rc: f64, lambda: f64, s: f64) -> Vec2 {
+        self.interaction_with(t, rc, |t, h| pair_repulsion_fast(t, h, lambda, s))
+    }
+
+    #[inline(always)]
+    fn interaction_with(&self, t: Vec2, rc: f64, pair: impl Fn(Vec2, Vec2) -> Vec2) -> Vec2 {
         let (cx, cy) = self.coords(&t);
         let mut f = Vec2::zeros();
         let rc2 = rc * rc;
@@ -460,7 +719,7 @@ impl CellGrid {
             );
             for &h in &self.pos[a..b] {
                 if (t - h).norm_squared() < rc2 {
-                    f += pair_repulsion(t, h, beta, lambda);
+                    f += pair(t, h);
                 }
             }
         }

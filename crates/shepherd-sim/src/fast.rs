@@ -1,0 +1,636 @@
+//! The fast engine's kernel ([`Engine::Fast`](crate::Engine::Fast)): the repulsion weight
+//! `½(1 − tanh(x))` evaluated as the algebraically identical logistic `1/(1 + e^{2x})`, with the
+//! crate's own `exp` (Cody–Waite range reduction and a degree-13 Taylor polynomial, separate
+//! multiplies and adds only), and the herder sum vectorised across targets.
+//!
+//! Every variant ([`Isa`]) performs the same IEEE operations in the same order on each lane (no
+//! FMA, no reassociation; `sqrt` and `/` are correctly rounded everywhere), so the portable,
+//! AVX2 and AVX-512F kernels give the same bits on every x86-64, and so does the scalar
+//! [`pair_coef`] used by the cell list.
+//!
+//! Accuracy: [`kernel_weight_fast`] is within `1e-15` (absolute) of `½(1 − tanh(x))` for every
+//! `x` (`tests/fast.rs` checks a dense grid); the reasoning is at [`pair_coef`].
+//!
+//! ```
+//! use shepherd_sim::fast::kernel_weight_fast;
+//! use shepherd_sim::kernel::kernel_weight;
+//! for d in [0.0, 1.0, 2.5, 3.0, 10.0, 1e6] {
+//!     assert!((kernel_weight_fast(d, 5.0, 2.5) - kernel_weight(d, 5.0, 2.5)).abs() < 1e-15);
+//! }
+//! assert_eq!(kernel_weight_fast(1e300, 5.0, 2.5), 0.0); // far away: exactly zero
+//! ```
+
+use crate::Vec2;
+
+/// The instruction set the fast kernel is compiled for, chosen once per process from what the
+/// CPU has. Every variant gives bit-identical results; only the vector width differs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Isa {
+    /// Plain Rust, whatever the target's baseline vectorises to (SSE2 on x86-64: 2 lanes).
+    Portable,
+    /// AVX2: 4 lanes.
+    Avx2,
+    /// AVX-512F: 8 lanes.
+    Avx512,
+}
+
+impl Isa {
+    /// The widest variant this CPU runs (checked once; [`Isa::Portable`] off x86-64).
+    /// `SHEPHERD_SIM_ISA=portable|avx2|avx512` caps it (for benchmarks and tests); a value the
+    /// CPU cannot run, or an unknown one, is ignored.
+    pub fn detected() -> Isa {
+        use std::sync::OnceLock;
+        static ISA: OnceLock<Isa> = OnceLock::new();
+        *ISA.get_or_init(|| {
+            let avail = Isa::available();
+            let best = avail.last().copied().unwrap_or(Isa::Portable);
+            match std::env::var("SHEPHERD_SIM_ISA").as_deref() {
+                Ok("portable") => Isa::Portable,
+                Ok("avx2") if avail.contains(&Isa::Avx2) => Isa::Avx2,
+                _ => best,
+            }
+        })
+    }
+
+    /// Every variant this CPU can run, narrowest first (always starts with [`Isa::Portable`]).
+    pub fn available() -> Vec<Isa> {
+        #[allow(unused_mut)]
+        let mut v = vec![Isa::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Isa::Avx512);
+            }
+        }
+        v
+    }
+
+    /// Whether this CPU runs `self`.
+    pub fn is_available(self) -> bool {
+        Isa::available().contains(&self)
+    }
+}
+
+/// `y` is clamped to `±Y_MAX` before the range reduction, so that `2^k` stays a normal number;
+/// at `y ≥ Y_MAX` (`e^y > 1e307`) the weight is set to exactly 0 (it is below `1e-307`).
+const Y_MAX: f64 = 708.0;
+/// `1.5·2^52`: adding it rounds a number of magnitude `< 2^51` to an integer (ties to even),
+/// and leaves that integer in the low mantissa bits.
+const MAGIC: f64 = 6_755_399_441_055_744.0;
+const INV_LN2: f64 = std::f64::consts::LOG2_E;
+/// `ln 2` split in two (fdlibm's `ln2_hi`, `ln2_lo`): `ln2_hi` has 21 trailing zero bits, so
+/// `k·ln2_hi` is exact for `|k| < 2^21` and `y − k·ln2_hi` is exact (Sterbenz).
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+/// `1/k!`, `k = 13, 12, …, 2` (Horner order; the last two coefficients, 1 and 1, are inline).
+const C: [f64; 12] = [
+    1.0 / 6_227_020_800.0,
+    1.0 / 479_001_600.0,
+    1.0 / 39_916_800.0,
+    1.0 / 3_628_800.0,
+    1.0 / 362_880.0,
+    1.0 / 40_320.0,
+    1.0 / 5_040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    1.0 / 2.0,
+];
+
+/// The force coefficient of one pair: `w(r)/r` with `w = 1/(1 + e^y)`, `y = (r − λ)·s`,
+/// `s = 2β/λ`, `r = √(dx² + dy²)`; the pair's force is `(dx, dy)·coef`. Zero when `r = 0` (a
+/// herder on the target: zero force, as in the exact kernel) and when `y ≥ 708` (weight below
+/// `1e-307`, as the exact kernel's `tanh` rounds to 1 far earlier). Never NaN for finite input.
+///
+/// The operations, in this order, are those of every vectorised variant.
+///
+/// Accuracy of the weight (what `tests/fast.rs` checks): `e^y = 2^k·e^ρ` with `k = round(y/ln 2)`
+/// and `ρ = y − k·ln 2 ∈ [−0.347, 0.347]`, computed as `(y − k·ln2_hi) − k·ln2_lo` (first step
+/// exact, error of the second ≤ ½ ulp(ρ) ≈ 3e-17, `ln2_hi + ln2_lo` is `ln 2` to 1e-27
+/// relative). The degree-13 Taylor polynomial truncates at `ρ¹⁴/14! ≤ 4.2e-18`, and its
+/// Horner evaluation adds a few ulps (≤ 4.4e-16 relative); scaling by `2^k` is exact. So `e^y`
+/// carries a relative error `ε ≤ 5e-16`, and since `|∂w/∂ ln e^y| = w(1 − w) ≤ ¼` the weight
+/// has an absolute error ≤ `ε/4 + ½ ulp(w)` ≈ 2.4e-16. The exact kernel `½(1 − tanh x)` itself
+/// carries up to `½ ulp(1 − tanh x) + ½·ulp(tanh)` ≈ 2.2e-16 near `x → −∞`, so the two differ
+/// by less than `1e-15` everywhere (the rounding of `x` resp. `y` enters both alike: `|∂w/∂x| ≤ ½`,
+/// the ulp of `x` times `w(1 − w)` is below 1e-16 at every `x`).
+#[inline(always)]
+pub fn pair_coef(dx: f64, dy: f64, lambda: f64, s: f64) -> f64 {
+    // SAFETY: the `f64` lanes use no instruction-set extension.
+    unsafe { coef_v(dx, dy, lambda, s) }
+}
+
+/// `e^y` for `y` clamped to `[−708, 708]` (so never inf or 0), by the steps of [`pair_coef`].
+#[inline(always)]
+fn exp_clamped(y: f64) -> f64 {
+    // SAFETY: the `f64` lanes use no instruction-set extension.
+    unsafe { exp_v(y) }
+}
+
+/// Lane-wise IEEE operations, implemented for `f64` (one lane), AVX2's `__m256d` and AVX-512F's
+/// `__m512d`, each a single correctly rounded instruction per lane, so every implementation
+/// gives the same bits. Unsafe: the vector ones need their CPU feature.
+trait Lanes: Copy {
+    /// Lanes per value.
+    const N: usize;
+    unsafe fn splat(x: f64) -> Self;
+    unsafe fn load(p: *const f64) -> Self;
+    unsafe fn store(self, p: *mut f64);
+    unsafe fn add(self, b: Self) -> Self;
+    unsafe fn sub(self, b: Self) -> Self;
+    unsafe fn mul(self, b: Self) -> Self;
+    unsafe fn div(self, b: Self) -> Self;
+    unsafe fn sqrt(self) -> Self;
+    /// `if self < b { self } else { b }` (so `b` for NaN).
+    unsafe fn min(self, b: Self) -> Self;
+    /// `if self > b { self } else { b }` (so `b` for NaN).
+    unsafe fn max(self, b: Self) -> Self;
+    /// `f64::from_bits((self.to_bits() + 1023) << 52)` (wrapping).
+    unsafe fn exp2_bits(self) -> Self;
+    /// `if r > 0 && y < y_max { self } else { 0 }`.
+    unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self;
+}
+
+impl Lanes for f64 {
+    const N: usize = 1;
+    #[inline(always)]
+    unsafe fn splat(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f64) -> Self {
+        // SAFETY: the caller passes a valid pointer.
+        unsafe { *p }
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut f64) {
+        // SAFETY: the caller passes a valid pointer.
+        unsafe { *p = self }
+    }
+    #[inline(always)]
+    unsafe fn add(self, b: Self) -> Self {
+        self + b
+    }
+    #[inline(always)]
+    unsafe fn sub(self, b: Self) -> Self {
+        self - b
+    }
+    #[inline(always)]
+    unsafe fn mul(self, b: Self) -> Self {
+        self * b
+    }
+    #[inline(always)]
+    unsafe fn div(self, b: Self) -> Self {
+        self / b
+    }
+    #[inline(always)]
+    unsafe fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    unsafe fn min(self, b: Self) -> Self {
+        if self < b { self } else { b }
+    }
+    #[inline(always)]
+    unsafe fn max(self, b: Self) -> Self {
+        if self > b { self } else { b }
+    }
+    #[inline(always)]
+    unsafe fn exp2_bits(self) -> Self {
+        f64::from_bits(self.to_bits().wrapping_add(1023) << 52)
+    }
+    #[inline(always)]
+    unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self {
+        if r > 0.0 && y < y_max { self } else { 0.0 }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    // SAFETY (every method): callers run these only where the CPU has AVX2 resp. AVX-512F, and
+    // pass pointers valid for `N` `f64`s.
+    impl Lanes for __m256d {
+        const N: usize = 4;
+        #[inline(always)]
+        unsafe fn splat(x: f64) -> Self {
+            unsafe { _mm256_set1_pd(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            unsafe { _mm256_loadu_pd(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            unsafe { _mm256_storeu_pd(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            unsafe { _mm256_add_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn sub(self, b: Self) -> Self {
+            unsafe { _mm256_sub_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, b: Self) -> Self {
+            unsafe { _mm256_mul_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn div(self, b: Self) -> Self {
+            unsafe { _mm256_div_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn sqrt(self) -> Self {
+            unsafe { _mm256_sqrt_pd(self) }
+        }
+        #[inline(always)]
+        unsafe fn min(self, b: Self) -> Self {
+            // vminpd: `a < b ? a : b`, the second operand for NaN.
+            unsafe { _mm256_min_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn max(self, b: Self) -> Self {
+            unsafe { _mm256_max_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn exp2_bits(self) -> Self {
+            unsafe {
+                let i = _mm256_add_epi64(_mm256_castpd_si256(self), _mm256_set1_epi64x(1023));
+                _mm256_castsi256_pd(_mm256_slli_epi64::<52>(i))
+            }
+        }
+        #[inline(always)]
+        unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self {
+            unsafe {
+                let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(r, _mm256_setzero_pd());
+                let below = _mm256_cmp_pd::<_CMP_LT_OQ>(y, y_max);
+                _mm256_and_pd(self, _mm256_and_pd(pos, below))
+            }
+        }
+    }
+
+    impl Lanes for __m512d {
+        const N: usize = 8;
+        #[inline(always)]
+        unsafe fn splat(x: f64) -> Self {
+            unsafe { _mm512_set1_pd(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            unsafe { _mm512_loadu_pd(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            unsafe { _mm512_storeu_pd(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, b: Self) -> Self {
+            unsafe { _mm512_add_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn sub(self, b: Self) -> Self {
+            unsafe { _mm512_sub_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, b: Self) -> Self {
+            unsafe { _mm512_mul_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn div(self, b: Self) -> Self {
+            unsafe { _mm512_div_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn sqrt(self) -> Self {
+            unsafe { _mm512_sqrt_pd(self) }
+        }
+        #[inline(always)]
+        unsafe fn min(self, b: Self) -> Self {
+            unsafe { _mm512_min_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn max(self, b: Self) -> Self {
+            unsafe { _mm512_max_pd(self, b) }
+        }
+        #[inline(always)]
+        unsafe fn exp2_bits(self) -> Self {
+            unsafe {
+                let i = _mm512_add_epi64(_mm512_castpd_si512(self), _mm512_set1_epi64(1023));
+                _mm512_castsi512_pd(_mm512_slli_epi64::<52>(i))
+            }
+        }
+        #[inline(always)]
+        unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self {
+            unsafe {
+                let pos = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(r, _mm512_setzero_pd());
+                let below = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(y, y_max);
+                _mm512_maskz_mov_pd(pos & below, self)
+            }
+        }
+    }
+}
+
+/// [`exp_clamped`] on every lane.
+#[inline(always)]
+unsafe fn exp_v<V: Lanes>(y: V) -> V {
+    unsafe {
+        let yc = y.min(V::splat(Y_MAX)).max(V::splat(-Y_MAX));
+        let magic = V::splat(MAGIC);
+        let t = yc.mul(V::splat(INV_LN2)).add(magic);
+        let kf = t.sub(magic);
+        let hi = yc.sub(kf.mul(V::splat(LN2_HI)));
+        let rho = hi.sub(kf.mul(V::splat(LN2_LO)));
+        let mut p = V::splat(C[0]);
+        for &c in &C[1..] {
+            p = p.mul(rho).add(V::splat(c));
+        }
+        let one = V::splat(1.0);
+        p = p.mul(rho).add(one);
+        p = p.mul(rho).add(one);
+        // `t`'s low bits hold `k` (two's complement); `k + 1023 ∈ [2, 2044]` is the exponent.
+        p.mul(t.exp2_bits())
+    }
+}
+
+/// [`pair_coef`] on every lane.
+#[inline(always)]
+unsafe fn coef_v<V: Lanes>(dx: V, dy: V, lambda: V, s: V) -> V {
+    unsafe {
+        let r = dx.mul(dx).add(dy.mul(dy)).sqrt();
+        let y = r.sub(lambda).mul(s);
+        let e = exp_v(y);
+        let one = V::splat(1.0);
+        let coef = one.div(one.add(e).mul(r));
+        coef.keep(r, y, V::splat(Y_MAX))
+    }
+}
+
+/// The logistic `1/(1 + e^{2x}) = ½(1 − tanh x)` with the fast engine's `exp`: in `[0, 1]`,
+/// exactly 0 for `2x ≥ 708`, within `1e-15` of `½(1 − tanh x)` for every `x` (see [`pair_coef`]).
+#[inline]
+pub fn logistic_weight(x: f64) -> f64 {
+    weight_at(2.0 * x)
+}
+
+/// `1/(1 + e^y)`, 0 for `y ≥ 708`.
+#[inline(always)]
+fn weight_at(y: f64) -> f64 {
+    // Same steps as `coef_v` with `r` folded out: `1/(1 + e^y)`.
+    let w = 1.0 / (1.0 + exp_clamped(y));
+    if y < Y_MAX { w } else { 0.0 }
+}
+
+/// The fast engine's kernel weight at distance `d`: `1/(1 + e^{2β(d − λ)/λ})`, with the argument
+/// rounded as the fast step rounds it (`(d − λ)·(2β/λ)`); equal to
+/// [`kernel_weight`](crate::kernel::kernel_weight) within `1e-15` up to the argument's rounding;
+/// in `[0, 1]`, non-increasing, exactly 0 far away.
+pub fn kernel_weight_fast(d: f64, beta: f64, lambda: f64) -> f64 {
+    weight_at((d - lambda) * (2.0 * beta / lambda))
+}
+
+/// The fast repulsion of one herder on one target (the fast engine's [`pair_repulsion`]):
+/// `(T − H)·coef`, zero force when `T = H`.
+///
+/// [`pair_repulsion`]: crate::kernel::pair_repulsion
+#[inline(always)]
+pub fn pair_repulsion_fast(target: Vec2, herder: Vec2, lambda: f64, s: f64) -> Vec2 {
+    let d = target - herder;
+    let c = pair_coef(d.x, d.y, lambda, s);
+    Vec2::new(d.x * c, d.y * c)
+}
+
+/// Lanes per block of the vectorised kernels (one AVX-512 register of `f64`, two AVX2 ones).
+pub(crate) const LANES: usize = 8;
+
+/// Where the kernel finds herder `j` of lane `i`.
+pub(crate) enum Herders<'a> {
+    /// The same herders for every lane (one episode).
+    Shared(&'a [Vec2]),
+    /// `x[j·stride + i]`, `y[j·stride + i]`: `n` herders per lane (many episodes).
+    PerLane {
+        x: &'a [f64],
+        y: &'a [f64],
+        n: usize,
+        stride: usize,
+    },
+}
+
+/// `fx[i], fy[i] = Σ_j (T_i − H_ij)·coef_ij`, summed in herder order from `+0`, for every lane
+/// `i < tx.len()` (a multiple of [`LANES`]).
+///
+/// # Safety
+/// The CPU runs `V`'s instructions.
+#[inline(always)]
+unsafe fn forces_body<V: Lanes>(
+    tx: &[f64],
+    ty: &[f64],
+    h: &Herders,
+    lambda: f64,
+    s: f64,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    let len = tx.len();
+    assert!(len.is_multiple_of(LANES) && ty.len() == len && fx.len() == len && fy.len() == len);
+    if let Herders::PerLane { x, y, n, stride } = *h {
+        assert!(stride == len && x.len() >= n * len && y.len() >= n * len);
+    }
+    // SAFETY: every access below is at `b + V::N ≤ len` within the asserted lengths.
+    unsafe {
+        let (lv, sv) = (V::splat(lambda), V::splat(s));
+        for b in (0..len).step_by(V::N) {
+            let tx = V::load(tx.as_ptr().add(b));
+            let ty = V::load(ty.as_ptr().add(b));
+            let mut ax = V::splat(0.0);
+            let mut ay = V::splat(0.0);
+            match *h {
+                Herders::Shared(hs) => {
+                    for hj in hs {
+                        let dx = tx.sub(V::splat(hj.x));
+                        let dy = ty.sub(V::splat(hj.y));
+                        let c = coef_v(dx, dy, lv, sv);
+                        ax = ax.add(dx.mul(c));
+                        ay = ay.add(dy.mul(c));
+                    }
+                }
+                Herders::PerLane { x, y, n, stride } => {
+                    for j in 0..n {
+                        let o = j * stride + b;
+                        let dx = tx.sub(V::load(x.as_ptr().add(o)));
+                        let dy = ty.sub(V::load(y.as_ptr().add(o)));
+                        let c = coef_v(dx, dy, lv, sv);
+                        ax = ax.add(dx.mul(c));
+                        ay = ay.add(dy.mul(c));
+                    }
+                }
+            }
+            ax.store(fx.as_mut_ptr().add(b));
+            ay.store(fy.as_mut_ptr().add(b));
+        }
+    }
+}
+
+fn forces_portable(
+    tx: &[f64],
+    ty: &[f64],
+    h: &Herders,
+    lambda: f64,
+    s: f64,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    // SAFETY: `f64` lanes need no extension.
+    unsafe { forces_body::<f64>(tx, ty, h, lambda, s, fx, fy) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn forces_avx2(
+    tx: &[f64],
+    ty: &[f64],
+    h: &Herders,
+    lambda: f64,
+    s: f64,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    use std::arch::x86_64::__m256d;
+    // SAFETY: this function runs only with AVX2.
+    unsafe { forces_body::<__m256d>(tx, ty, h, lambda, s, fx, fy) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn forces_avx512(
+    tx: &[f64],
+    ty: &[f64],
+    h: &Herders,
+    lambda: f64,
+    s: f64,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    use std::arch::x86_64::__m512d;
+    // SAFETY: this function runs only with AVX-512F.
+    unsafe { forces_body::<__m512d>(tx, ty, h, lambda, s, fx, fy) }
+}
+
+/// The vectorised force on every lane, with `isa` (an ISA the CPU lacks runs as
+/// [`Isa::Portable`], never as undefined behaviour).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn forces(
+    isa: Isa,
+    tx: &[f64],
+    ty: &[f64],
+    h: &Herders,
+    lambda: f64,
+    s: f64,
+    fx: &mut [f64],
+    fy: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if isa == Isa::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { forces_avx512(tx, ty, h, lambda, s, fx, fy) };
+        }
+        if isa == Isa::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { forces_avx2(tx, ty, h, lambda, s, fx, fy) };
+        }
+    }
+    let _ = isa;
+    forces_portable(tx, ty, h, lambda, s, fx, fy)
+}
+
+/// The fast engine's repulsion on every target from all `herders` (exact sum, no cutoff),
+/// computed with `isa`, written to `out` (resized to `targets.len()`). The same bits for every
+/// [`Isa`], and the same as the force inside a fast [`Simulator::step`](crate::Simulator::step)
+/// that sums exactly.
+pub fn interaction_field_fast(
+    isa: Isa,
+    herders: &[Vec2],
+    targets: &[Vec2],
+    beta: f64,
+    lambda: f64,
+    out: &mut Vec<Vec2>,
+) {
+    let mut sc = FastScratch::default();
+    sc.load_targets(targets.iter().copied());
+    sc.run_shared(isa, herders, lambda, 2.0 * beta / lambda);
+    out.clear();
+    out.extend((0..targets.len()).map(|i| Vec2::new(sc.fx[i], sc.fy[i])));
+}
+
+/// Structure-of-arrays scratch for the vectorised kernel (reused across steps).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FastScratch {
+    pub(crate) tx: Vec<f64>,
+    pub(crate) ty: Vec<f64>,
+    pub(crate) hx: Vec<f64>,
+    pub(crate) hy: Vec<f64>,
+    pub(crate) fx: Vec<f64>,
+    pub(crate) fy: Vec<f64>,
+}
+
+impl FastScratch {
+    /// Loads the targets into `tx`, `ty`, padded with zeros to a multiple of [`LANES`].
+    pub(crate) fn load_targets(&mut self, targets: impl Iterator<Item = Vec2>) {
+        self.tx.clear();
+        self.ty.clear();
+        for t in targets {
+            self.tx.push(t.x);
+            self.ty.push(t.y);
+        }
+        let len = self.tx.len().next_multiple_of(LANES);
+        self.tx.resize(len, 0.0);
+        self.ty.resize(len, 0.0);
+    }
+
+    /// The force on the loaded targets from the same `herders` for all.
+    pub(crate) fn run_shared(&mut self, isa: Isa, herders: &[Vec2], lambda: f64, s: f64) {
+        let len = self.tx.len();
+        self.fx.resize(len, 0.0);
+        self.fy.resize(len, 0.0);
+        forces(
+            isa,
+            &self.tx,
+            &self.ty,
+            &Herders::Shared(herders),
+            lambda,
+            s,
+            &mut self.fx,
+            &mut self.fy,
+        );
+    }
+
+    /// The force on the loaded targets from `n` herders per lane in `hx`, `hy`
+    /// (`hx[j·len + i]`, `len = tx.len()`).
+    pub(crate) fn run_per_lane(&mut self, isa: Isa, n: usize, lambda: f64, s: f64) {
+        let len = self.tx.len();
+        self.fx.resize(len, 0.0);
+        self.fy.resize(len, 0.0);
+        let h = Herders::PerLane {
+            x: &self.hx,
+            y: &self.hy,
+            n,
+            stride: len,
+        };
+        forces(
+            isa,
+            &self.tx,
+            &self.ty,
+            &h,
+            lambda,
+            s,
+            &mut self.fx,
+            &mut self.fy,
+        );
+    }
+}
