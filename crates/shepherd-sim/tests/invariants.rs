@@ -3,10 +3,11 @@
 use proptest::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use shepherd_sim::fast::{kernel_weight_fast, pair_repulsion_fast};
 use shepherd_sim::kernel::{kernel_weight, pair_repulsion};
 use shepherd_sim::{
-    Boundary, InteractionEval, MAX_COORDINATE, ModelParams, SimError, Simulator, SpeedClamp, State,
-    Vec2,
+    Boundary, Engine, InteractionEval, MAX_COORDINATE, ModelParams, SimError, Simulator,
+    SpeedClamp, State, Vec2,
 };
 
 // The crate's own strategies (feature `proptest-support`), so that what users property-test
@@ -32,6 +33,9 @@ fn bits(s: &State) -> Vec<u64> {
 
 const EPS: f64 = f64::EPSILON;
 
+/// The tests that step run with both engines (`Engine::Fast` steps the same model).
+const ENGINES: [Engine; 2] = [Engine::Exact, Engine::Fast];
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
 
@@ -39,9 +43,11 @@ proptest! {
     /// nothing is ever NaN or inf, for parameters spread over 12 orders of magnitude,
     /// coincident agents and huge commands.
     #[test]
-    fn clamps_hold_and_everything_stays_finite(Rollout { params: p, state: mut s, commands: us, seed } in params_and_state(6.0, 8, 24)) {
-        let mut sim = Simulator::new(p).unwrap();
+    fn clamps_hold_and_everything_stays_finite(Rollout { params: p, state: s0, commands: us, seed } in params_and_state(6.0, 8, 24)) {
+      for engine in ENGINES {
+        let mut sim = Simulator::new(p).unwrap().with_engine(engine);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut s = s0.clone();
         for u in &us {
             let h_before = s.herders.clone();
             sim.step(&mut s, u, &mut rng).unwrap();
@@ -69,6 +75,7 @@ proptest! {
                 }
             }
         }
+      }
     }
 
     /// The kernel weight is in [0, 1] and non-increasing in distance.
@@ -83,21 +90,36 @@ proptest! {
         let (wa, wb) = (kernel_weight(a, beta, lambda), kernel_weight(b, beta, lambda));
         prop_assert!((0.0..=1.0).contains(&wa) && (0.0..=1.0).contains(&wb));
         prop_assert!(wa >= wb, "w({a}) = {wa} < w({b}) = {wb}");
+        // The fast engine's weight too.
+        let (fa, fb) = (kernel_weight_fast(a, beta, lambda), kernel_weight_fast(b, beta, lambda));
+        prop_assert!((0.0..=1.0).contains(&fa) && (0.0..=1.0).contains(&fb));
+        prop_assert!(fa >= fb, "fast w({a}) = {fa} < w({b}) = {fb}");
     }
 
     /// A lone herder pushes a target straight away from itself, with magnitude ≤ 1; on top of
     /// the target it pushes with zero force.
     #[test]
     fn lone_herder_pushes_away(t in point(100.0), h in point(100.0), beta in log_uniform(1e-3, 1e3), lambda in log_uniform(1e-3, 1e3)) {
-        let f = pair_repulsion(t, h, beta, lambda);
+      for engine in ENGINES {
+        let pair = |t, h| match engine {
+            Engine::Exact => pair_repulsion(t, h, beta, lambda),
+            Engine::Fast => pair_repulsion_fast(t, h, lambda, 2.0 * beta / lambda),
+        };
+        let f = pair(t, h);
         let d = t - h;
         prop_assert!(f.x.is_finite() && f.y.is_finite());
         prop_assert!(f.norm() <= 1.0 + 4.0 * EPS);
         prop_assert!(f.dot(&d) >= 0.0);
-        prop_assert!((f.x * d.y - f.y * d.x).abs() <= 8.0 * EPS * f.norm() * d.norm());
-        prop_assert_eq!(pair_repulsion(t, t, beta, lambda), Vec2::zeros());
-        let sim = Simulator::new(ModelParams { beta, lambda, ..Default::default() }).unwrap();
-        prop_assert_eq!(sim.interaction(t, &[h]), f);
+        // Parallel to `d` (compared after rescaling: the fast weight can be ~1e-180 far away,
+        // where `f.norm()` would underflow to 0, while the exact `tanh` rounds it to 0).
+        let g = if f.amax() > 0.0 { f / f.amax() } else { f };
+        prop_assert!((g.x * d.y - g.y * d.x).abs() <= 8.0 * EPS * g.norm() * d.norm());
+        prop_assert_eq!(pair(t, t), Vec2::zeros());
+        let mut sim = Simulator::new(ModelParams { beta, lambda, ..Default::default() }).unwrap().with_engine(engine);
+        let mut field = Vec::new();
+        sim.interaction_field(&[h], &[t], &mut field);
+        prop_assert_eq!(field[0], f);
+      }
     }
 
     /// The drift `−ζV + c·i^HT` commutes with translations and rotations of the whole scene.
@@ -122,8 +144,8 @@ proptest! {
     #[test]
     fn determinism_per_seed(Rollout { params: p, state: s0, commands: us, seed } in params_and_state(3.0, 5, 12)) {
         prop_assume!(s0.num_targets() > 0);
-        let run = |seed: u64| {
-            let mut sim = Simulator::new(p).unwrap();
+        let run = |seed: u64, engine: Engine| {
+            let mut sim = Simulator::new(p).unwrap().with_engine(engine);
             let mut s = s0.clone();
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             for u in &us {
@@ -131,7 +153,9 @@ proptest! {
             }
             bits(&s)
         };
-        prop_assert_eq!(run(seed), run(seed));
+        for engine in ENGINES {
+            prop_assert_eq!(run(seed, engine), run(seed, engine));
+        }
     }
 
     /// Batched stepping equals stepping each episode alone, bit for bit (episodes of different
@@ -153,8 +177,11 @@ proptest! {
         }
         let total: usize = states.iter().map(State::num_herders).sum();
         let controls: Vec<Vec2> = (0..total).map(|j| Vec2::new(j as f64 - 3.0, 2.0 - j as f64 * 0.5)).collect();
+        let (states0, rngs0) = (states, rngs);
+      for engine in ENGINES {
+        let (mut states, mut rngs) = (states0.clone(), rngs0.clone());
         let (mut single, mut single_rngs) = (states.clone(), rngs.clone());
-        let mut sim = Simulator::new(p).unwrap();
+        let mut sim = Simulator::new(p).unwrap().with_engine(engine);
         for _ in 0..steps {
             sim.step_batch(&mut states, &controls, &mut rngs).unwrap();
             let mut off = 0;
@@ -165,8 +192,9 @@ proptest! {
             }
         }
         for (a, b) in states.iter().zip(&single) {
-            prop_assert_eq!(bits(a), bits(b));
+            prop_assert_eq!(bits(a), bits(b), "{:?}", engine);
         }
+      }
     }
 }
 
@@ -186,8 +214,9 @@ proptest! {
     ) {
         let (boundary, speed_clamp, integrator, interaction) = conv;
         let p = ModelParams { boundary, speed_clamp, integrator, interaction, ..Default::default() };
-        let mut sim = Simulator::new(p).unwrap();
-        let mut s = s;
+      for engine in ENGINES {
+        let mut sim = Simulator::new(p).unwrap().with_engine(engine);
+        let mut s = s.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n = s.num_herders();
         let finite = |s: &State| s.herders.iter().chain(&s.targets).chain(&s.velocities).all(|v| v.x.is_finite() && v.y.is_finite());
@@ -199,6 +228,7 @@ proptest! {
                 Err(e) => prop_assert!(k > 0 && matches!(e, SimError::OutOfRange { .. }), "step {k}: {e}"),
             }
         }
+      }
     }
 }
 
@@ -222,8 +252,9 @@ proptest! {
             s.herders[j % n] = Vec2::new(*x, -*x * 0.5);
         }
         let base = ModelParams { beta, lambda, boundary: Boundary::Unbounded, ..Default::default() };
-        let mut exact = Simulator::new(ModelParams { interaction: InteractionEval::Exact, ..base }).unwrap();
-        let mut cut = Simulator::new(ModelParams { interaction: InteractionEval::Cutoff { tolerance: 1e-12 }, ..base }).unwrap();
+      for engine in ENGINES {
+        let mut exact = Simulator::new(ModelParams { interaction: InteractionEval::Exact, ..base }).unwrap().with_engine(engine);
+        let mut cut = Simulator::new(ModelParams { interaction: InteractionEval::Cutoff { tolerance: 1e-12 }, ..base }).unwrap().with_engine(engine);
         let (mut fe, mut fc) = (Vec::new(), Vec::new());
         exact.interaction_field(&s.herders, &s.targets, &mut fe);
         cut.interaction_field(&s.herders, &s.targets, &mut fc);
@@ -237,16 +268,18 @@ proptest! {
         let u = vec![Vec2::zeros(); n];
         let re = exact.step(&mut se, &u, &mut ChaCha8Rng::seed_from_u64(seed));
         let rc = cut.step(&mut sc, &u, &mut ChaCha8Rng::seed_from_u64(seed));
-        if far.iter().any(|x| *x > MAX_COORDINATE) {
+        // (Judged on the herders as placed: with `far.len() > n` a later value overwrites one.)
+        if s.herders.iter().any(|h| h.amax() > MAX_COORDINATE) {
             prop_assert!(matches!(re, Err(SimError::OutOfRange { field: "herders", .. })), "{re:?}");
             prop_assert_eq!(rc, re);
-            return Ok(());
+            continue;
         }
         re.unwrap();
         rc.unwrap();
         for (a, b) in se.velocities.iter().zip(&sc.velocities) {
             prop_assert!((a - b).amax() <= 1e-9 * base.c * base.dt);
         }
+      }
     }
 }
 
@@ -254,7 +287,10 @@ proptest! {
 /// step's velocity is then `c·f·Δt + noise`, so compare through a noiseless reconstruction).
 #[test]
 fn interaction_field_matches_step_force() {
-    for (n, m) in [(2, 5), (60, 500)] {
+    for (engine, (n, m)) in ENGINES
+        .into_iter()
+        .flat_map(|e| [(2, 5), (60, 500), (1, 5000)].map(|nm| (e, nm)))
+    {
         let p = ModelParams {
             boundary: Boundary::Unbounded,
             v_max_t: 1e9,
@@ -263,7 +299,7 @@ fn interaction_field_matches_step_force() {
         let ic = shepherd_sim::InitialCondition::Square { half_width: 20.0 };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut s = State::sample(n, m, &ic, &ic, &mut rng).unwrap();
-        let mut sim = Simulator::new(p).unwrap();
+        let mut sim = Simulator::new(p).unwrap().with_engine(engine);
         let mut f = Vec::new();
         sim.interaction_field(&s.herders, &s.targets, &mut f);
         // Same noise draws as the step will make.
@@ -280,7 +316,7 @@ fn interaction_field_matches_step_force() {
         for i in 0..m {
             let v0 = Vec2::zeros();
             let v = v0 + (f[i] * p.c - v0 * p.zeta) * p.dt + noise[i] * (p.sigma * p.dt.sqrt());
-            assert_eq!(v, s.velocities[i], "target {i} of {n}x{m}");
+            assert_eq!(v, s.velocities[i], "target {i} of {n}x{m}, {engine:?}");
         }
     }
 }
@@ -319,27 +355,33 @@ fn cell_list_with_a_far_herder_does_not_overflow() {
             boundary: Boundary::Unbounded,
             ..Default::default()
         };
-        let mut exact = Simulator::new(ModelParams {
-            interaction: InteractionEval::Exact,
-            ..base
-        })
-        .unwrap();
-        let mut auto = Simulator::new(base).unwrap(); // Auto: 1 · 5000 > 4096 → the cell list
-        let (mut fe, mut fa) = (Vec::new(), Vec::new());
-        exact.interaction_field(&s.herders, &s.targets, &mut fe);
-        auto.interaction_field(&s.herders, &s.targets, &mut fa);
-        for (a, b) in fe.iter().zip(&fa) {
-            assert!(
-                (a - b).amax() <= 1e-9,
-                "far {far}: exact {a:?} vs cell list {b:?}"
-            );
-        }
-        let u = vec![Vec2::zeros(); 1];
-        let stepped = auto.step(&mut s, &u, &mut r);
-        if far > MAX_COORDINATE {
-            assert!(matches!(stepped, Err(SimError::OutOfRange { .. })));
-        } else {
-            stepped.unwrap();
+        for engine in ENGINES {
+            let mut exact = Simulator::new(ModelParams {
+                interaction: InteractionEval::Exact,
+                ..base
+            })
+            .unwrap()
+            .with_engine(engine);
+            // Auto: 1 · 5000 > 4096 → the cell list
+            let mut auto = Simulator::new(base).unwrap().with_engine(engine);
+            let mut s = s.clone();
+            let mut r = r.clone();
+            let (mut fe, mut fa) = (Vec::new(), Vec::new());
+            exact.interaction_field(&s.herders, &s.targets, &mut fe);
+            auto.interaction_field(&s.herders, &s.targets, &mut fa);
+            for (a, b) in fe.iter().zip(&fa) {
+                assert!(
+                    (a - b).amax() <= 1e-9,
+                    "far {far}: exact {a:?} vs cell list {b:?}"
+                );
+            }
+            let u = vec![Vec2::zeros(); 1];
+            let stepped = auto.step(&mut s, &u, &mut r);
+            if far > MAX_COORDINATE {
+                assert!(matches!(stepped, Err(SimError::OutOfRange { .. })));
+            } else {
+                stepped.unwrap();
+            }
         }
     }
 }

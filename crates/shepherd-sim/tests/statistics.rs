@@ -14,7 +14,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use shepherd_sim::{Boundary, ModelParams, Simulator, State, Vec2};
+use shepherd_sim::{Boundary, Engine, ModelParams, Simulator, State, Vec2};
 
 struct Run {
     /// `⟨V²⟩` per component over all targets and steps.
@@ -39,14 +39,20 @@ fn continuous_msd(p: &ModelParams, t: f64) -> f64 {
     p.sigma * p.sigma / (z * z * z) * (z * t - 1.0 + (-z * t).exp())
 }
 
-fn free_targets(dt: f64, m: usize, lags: &[usize], seed: u64) -> (ModelParams, Run) {
+fn free_targets(
+    dt: f64,
+    m: usize,
+    lags: &[usize],
+    seed: u64,
+    engine: Engine,
+) -> (ModelParams, Run) {
     let p = ModelParams {
         dt,
         boundary: Boundary::Unbounded,
         v_max_t: 1e9,
         ..Default::default()
     };
-    let mut sim = Simulator::new(p).unwrap();
+    let mut sim = Simulator::new(p).unwrap().with_engine(engine);
     let mut init = ChaCha8Rng::seed_from_u64(seed ^ 0x5157);
     let sd = discrete_var(&p).sqrt();
     let mut s = State::at_rest(vec![], vec![Vec2::zeros(); m]).unwrap();
@@ -78,33 +84,35 @@ fn rel(a: f64, b: f64) -> f64 {
 #[test]
 fn free_target_is_ornstein_uhlenbeck() {
     let lags = [1, 50, 200, 500, 1000];
-    let (p, r) = free_targets(0.01, 20_000, &lags, 1);
-    let ou_var = p.sigma * p.sigma / (2.0 * p.zeta);
-    eprintln!(
-        "dt 0.01: var {} (OU {ou_var}, discrete {}), msd {:?}",
-        r.var,
-        discrete_var(&p),
-        r.msd
-    );
-    assert!(
-        rel(r.var, ou_var) < 0.02,
-        "variance {} vs σ²/(2ζ) = {ou_var}",
-        r.var
-    );
-    assert!(
-        rel(r.var, discrete_var(&p)) < 0.01,
-        "variance {} vs discrete {}",
-        r.var,
-        discrete_var(&p)
-    );
-    for (&k, &msd) in lags.iter().zip(&r.msd) {
-        let t = k as f64 * p.dt;
-        let want = continuous_msd(&p, t);
-        assert!(rel(msd, want) < 0.03, "MSD at t = {t}: {msd} vs OU {want}");
-        assert!(
-            rel(msd, discrete_msd(&p, k)) < 0.03,
-            "MSD at k = {k}: {msd} vs discrete"
+    for engine in [Engine::Exact, Engine::Fast] {
+        let (p, r) = free_targets(0.01, 20_000, &lags, 1, engine);
+        let ou_var = p.sigma * p.sigma / (2.0 * p.zeta);
+        eprintln!(
+            "dt 0.01: var {} (OU {ou_var}, discrete {}), msd {:?}",
+            r.var,
+            discrete_var(&p),
+            r.msd
         );
+        assert!(
+            rel(r.var, ou_var) < 0.02,
+            "variance {} vs σ²/(2ζ) = {ou_var}",
+            r.var
+        );
+        assert!(
+            rel(r.var, discrete_var(&p)) < 0.01,
+            "variance {} vs discrete {}",
+            r.var,
+            discrete_var(&p)
+        );
+        for (&k, &msd) in lags.iter().zip(&r.msd) {
+            let t = k as f64 * p.dt;
+            let want = continuous_msd(&p, t);
+            assert!(rel(msd, want) < 0.03, "MSD at t = {t}: {msd} vs OU {want}");
+            assert!(
+                rel(msd, discrete_msd(&p, k)) < 0.03,
+                "MSD at k = {k}: {msd} vs discrete"
+            );
+        }
     }
 }
 
@@ -113,30 +121,32 @@ fn free_target_is_ornstein_uhlenbeck() {
 #[test]
 fn free_target_at_paper_dt_follows_discrete_laws() {
     let lags = [1, 10, 40, 100, 200];
-    let (p, r) = free_targets(0.05, 20_000, &lags, 2);
-    eprintln!(
-        "dt 0.05: var {} (discrete {}), msd {:?}",
-        r.var,
-        discrete_var(&p),
-        r.msd
-    );
-    assert!(
-        rel(r.var, discrete_var(&p)) < 0.01,
-        "variance {} vs discrete {}",
-        r.var,
-        discrete_var(&p)
-    );
-    assert!((rel(discrete_var(&p), 0.5) - 0.02564).abs() < 1e-4);
-    for (&k, &msd) in lags.iter().zip(&r.msd) {
-        let t = k as f64 * p.dt;
-        assert!(
-            rel(msd, discrete_msd(&p, k)) < 0.03,
-            "MSD at k = {k}: {msd} vs discrete {}",
-            discrete_msd(&p, k)
+    for engine in [Engine::Exact, Engine::Fast] {
+        let (p, r) = free_targets(0.05, 20_000, &lags, 2, engine);
+        eprintln!(
+            "dt 0.05: var {} (discrete {}), msd {:?}",
+            r.var,
+            discrete_var(&p),
+            r.msd
         );
         assert!(
-            rel(msd, continuous_msd(&p, t)) < 0.08,
-            "MSD at t = {t}: {msd} vs OU"
+            rel(r.var, discrete_var(&p)) < 0.01,
+            "variance {} vs discrete {}",
+            r.var,
+            discrete_var(&p)
         );
+        assert!((rel(discrete_var(&p), 0.5) - 0.02564).abs() < 1e-4);
+        for (&k, &msd) in lags.iter().zip(&r.msd) {
+            let t = k as f64 * p.dt;
+            assert!(
+                rel(msd, discrete_msd(&p, k)) < 0.03,
+                "MSD at k = {k}: {msd} vs discrete {}",
+                discrete_msd(&p, k)
+            );
+            assert!(
+                rel(msd, continuous_msd(&p, t)) < 0.08,
+                "MSD at t = {t}: {msd} vs OU"
+            );
+        }
     }
 }
