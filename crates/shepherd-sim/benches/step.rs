@@ -8,13 +8,15 @@
 //! (amortised copy, < 1 % of the time), so the targets cannot drift off and the layout stays
 //! representative throughout.
 //!
+//! Every case runs with both engines: ids `NxM/layout` (exact) and `NxM/layout/fast`.
+//!
 //! `cargo bench -p shepherd-sim --bench step`; throughput is reported in target-steps
 //! (`Elements`), steps/s = target-steps/s ÷ m.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use shepherd_sim::{InitialCondition, ModelParams, Simulator, State, Vec2};
+use shepherd_sim::{Engine, InitialCondition, ModelParams, Simulator, State, Vec2};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -27,12 +29,23 @@ fn layout(name: &str) -> InitialCondition {
     }
 }
 
+/// `layout` for the exact engine (the ids of earlier runs), `layout/fast` for the fast one.
+fn id(lay: &str, engine: Engine) -> String {
+    match engine {
+        Engine::Exact => lay.to_string(),
+        Engine::Fast => format!("{lay}/fast"),
+    }
+}
+
 fn bench_single(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     g.warm_up_time(Duration::from_millis(500));
     g.measurement_time(Duration::from_secs(2));
     for &(n, m) in &[(1usize, 1usize), (2, 5), (10, 100), (100, 10_000)] {
-        for lay in ["spread", "close"] {
+        for (lay, engine) in ["spread", "close"]
+            .into_iter()
+            .flat_map(|l| [(l, Engine::Exact), (l, Engine::Fast)])
+        {
             // 10,000 targets cannot all be within λ of 100 herders: `close` is a 100 × 100 square.
             let ic = if (n, m) == (100, 10_000) && lay == "close" {
                 InitialCondition::Square { half_width: 50.0 }
@@ -40,13 +53,15 @@ fn bench_single(c: &mut Criterion) {
                 layout(lay)
             };
             let mut rng = ChaCha8Rng::seed_from_u64(1);
-            let mut sim = Simulator::new(ModelParams::default()).unwrap();
+            let mut sim = Simulator::new(ModelParams::default())
+                .unwrap()
+                .with_engine(engine);
             let s0 = State::sample(n, m, &ic, &ic, &mut rng).unwrap();
             let mut s = s0.clone();
             let u = vec![Vec2::zeros(); n];
             let mut k = 0u32;
             g.throughput(Throughput::Elements(m as u64));
-            g.bench_function(BenchmarkId::new(format!("{n}x{m}"), lay), |b| {
+            g.bench_function(BenchmarkId::new(format!("{n}x{m}"), id(lay, engine)), |b| {
                 b.iter(|| {
                     k += 1;
                     if k.is_multiple_of(RESET) {
@@ -66,9 +81,14 @@ fn bench_batch(c: &mut Criterion) {
     g.warm_up_time(Duration::from_millis(500));
     g.measurement_time(Duration::from_secs(2));
     let (episodes, n, m) = (256usize, 2usize, 5usize);
-    for lay in ["spread", "close"] {
+    for (lay, engine) in ["spread", "close"]
+        .into_iter()
+        .flat_map(|l| [(l, Engine::Exact), (l, Engine::Fast)])
+    {
         let ic = layout(lay);
-        let mut sim = Simulator::new(ModelParams::default()).unwrap();
+        let mut sim = Simulator::new(ModelParams::default())
+            .unwrap()
+            .with_engine(engine);
         let mut rngs: Vec<ChaCha8Rng> = (0..episodes as u64)
             .map(ChaCha8Rng::seed_from_u64)
             .collect();
@@ -80,16 +100,19 @@ fn bench_batch(c: &mut Criterion) {
         let u = vec![Vec2::zeros(); episodes * n];
         let mut k = 0u32;
         g.throughput(Throughput::Elements((episodes * m) as u64));
-        g.bench_function(BenchmarkId::new(format!("{episodes}x(2x5)"), lay), |b| {
-            b.iter(|| {
-                k += 1;
-                if k.is_multiple_of(RESET) {
-                    states.clone_from(&states0);
-                }
-                sim.step_batch(black_box(&mut states), black_box(&u), &mut rngs)
-                    .unwrap()
-            })
-        });
+        g.bench_function(
+            BenchmarkId::new(format!("{episodes}x(2x5)"), id(lay, engine)),
+            |b| {
+                b.iter(|| {
+                    k += 1;
+                    if k.is_multiple_of(RESET) {
+                        states.clone_from(&states0);
+                    }
+                    sim.step_batch(black_box(&mut states), black_box(&u), &mut rngs)
+                        .unwrap()
+                })
+            },
+        );
     }
     g.finish();
 }

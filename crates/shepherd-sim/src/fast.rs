@@ -83,8 +83,8 @@ const MAGIC: f64 = 6_755_399_441_055_744.0;
 const INV_LN2: f64 = std::f64::consts::LOG2_E;
 /// `ln 2` split in two (fdlibm's `ln2_hi`, `ln2_lo`): `ln2_hi` has 21 trailing zero bits, so
 /// `k·ln2_hi` is exact for `|k| < 2^21` and `y − k·ln2_hi` is exact (Sterbenz).
-const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
 /// `1/k!`, `k = 13, 12, …, 2` (Horner order; the last two coefficients, 1 and 1, are inline).
 const C: [f64; 12] = [
     1.0 / 6_227_020_800.0,
@@ -568,9 +568,132 @@ pub fn interaction_field_fast(
     out.extend((0..targets.len()).map(|i| Vec2::new(sc.fx[i], sc.fy[i])));
 }
 
+/// The constants of the per-target update with per-component speed bounds, in the order
+/// `update_target` (simulator.rs) uses them.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct UpdateConsts {
+    pub(crate) c: f64,
+    pub(crate) zeta: f64,
+    pub(crate) dt: f64,
+    /// `σ·√Δt`.
+    pub(crate) noise: f64,
+    pub(crate) v_max: f64,
+    /// The box half-width, `None` on the unbounded plane.
+    pub(crate) l: Option<f64>,
+    /// Semi-implicit: positions move with the new velocity.
+    pub(crate) semi: bool,
+}
+
+/// `v ← bound(v + (c·f − ζv)·Δt + N·σ√Δt)`, `t ← box(t + v_pos·Δt)` lane-wise, with the
+/// per-component bound `clamp(x, −a, a) = min(max(x, −a), a)` (equal bits for non-NaN `x`).
+///
+/// # Safety
+/// The CPU runs `V`'s instructions.
+#[inline(always)]
+unsafe fn update_body<V: Lanes>(u: UpdateConsts, sc: &mut FastScratch) {
+    let len = sc.tx.len();
+    assert!(len.is_multiple_of(LANES));
+    for a in [&sc.ty, &sc.vx, &sc.vy, &sc.fx, &sc.fy, &sc.nx, &sc.ny] {
+        assert!(a.len() == len);
+    }
+    // SAFETY: every access is at `b + V::N ≤ len` in arrays of length `len`.
+    unsafe {
+        for b in (0..len).step_by(V::N) {
+            update_comp::<V>(
+                u,
+                sc.tx.as_mut_ptr().add(b),
+                sc.vx.as_mut_ptr().add(b),
+                sc.fx.as_ptr().add(b),
+                sc.nx.as_ptr().add(b),
+            );
+            update_comp::<V>(
+                u,
+                sc.ty.as_mut_ptr().add(b),
+                sc.vy.as_mut_ptr().add(b),
+                sc.fy.as_ptr().add(b),
+                sc.ny.as_ptr().add(b),
+            );
+        }
+    }
+}
+
+/// One coordinate of [`update_body`] on one block: `t`, `v` updated in place from `f`, `n`.
+///
+/// # Safety
+/// The CPU runs `V`'s instructions; the pointers are valid for `V::N` values.
+#[inline(always)]
+unsafe fn update_comp<V: Lanes>(
+    u: UpdateConsts,
+    t: *mut f64,
+    v: *mut f64,
+    f: *const f64,
+    n: *const f64,
+) {
+    // SAFETY: as the caller promises.
+    unsafe {
+        let (c, z, dt, ns) = (
+            V::splat(u.c),
+            V::splat(u.zeta),
+            V::splat(u.dt),
+            V::splat(u.noise),
+        );
+        let (vlo, vhi) = (V::splat(-u.v_max), V::splat(u.v_max));
+        let (t0, v0, f0, n0) = (V::load(t), V::load(v), V::load(f), V::load(n));
+        let a = f0.mul(c).sub(v0.mul(z)).mul(dt);
+        let w = v0.add(a).add(n0.mul(ns)).max(vlo).min(vhi);
+        let vp = if u.semi { w } else { v0 };
+        let mut t1 = t0.add(vp.mul(dt));
+        if let Some(l) = u.l {
+            t1 = t1.max(V::splat(-l)).min(V::splat(l));
+        }
+        t1.store(t);
+        w.store(v);
+    }
+}
+
+fn update_portable(u: UpdateConsts, sc: &mut FastScratch) {
+    // SAFETY: `f64` lanes need no extension.
+    unsafe { update_body::<f64>(u, sc) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn update_avx2(u: UpdateConsts, sc: &mut FastScratch) {
+    // SAFETY: this function runs only with AVX2.
+    unsafe { update_body::<std::arch::x86_64::__m256d>(u, sc) }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn update_avx512(u: UpdateConsts, sc: &mut FastScratch) {
+    // SAFETY: this function runs only with AVX-512F.
+    unsafe { update_body::<std::arch::x86_64::__m512d>(u, sc) }
+}
+
+/// The lane-wise update of [`update_body`] with `isa` (unavailable ⇒ portable).
+pub(crate) fn update(isa: Isa, u: UpdateConsts, sc: &mut FastScratch) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if isa == Isa::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above).
+            return unsafe { update_avx512(u, sc) };
+        }
+        if isa == Isa::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { update_avx2(u, sc) };
+        }
+    }
+    let _ = isa;
+    update_portable(u, sc)
+}
+
 /// Structure-of-arrays scratch for the vectorised kernel (reused across steps).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct FastScratch {
+    pub(crate) vx: Vec<f64>,
+    pub(crate) vy: Vec<f64>,
+    pub(crate) nx: Vec<f64>,
+    pub(crate) ny: Vec<f64>,
     pub(crate) tx: Vec<f64>,
     pub(crate) ty: Vec<f64>,
     pub(crate) hx: Vec<f64>,

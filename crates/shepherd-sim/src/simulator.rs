@@ -6,7 +6,7 @@ use rand_distr::StandardNormal;
 
 use crate::Vec2;
 use crate::error::SimError;
-use crate::fast::{FastScratch, Isa, pair_repulsion_fast};
+use crate::fast::{self, FastScratch, Isa, UpdateConsts, pair_repulsion_fast};
 use crate::kernel::pair_repulsion;
 use crate::params::{Boundary, Integrator, InteractionEval, ModelParams, SpeedClamp};
 use crate::state::State;
@@ -403,34 +403,64 @@ impl Simulator {
             let fast = &mut self.fast;
             fast.load_targets(group.iter().flat_map(|st| st.targets.iter().copied()));
             let len = fast.tx.len();
-            fast.hx.clear();
-            fast.hx.resize(nmax * len, 0.0);
-            fast.hy.clear();
-            fast.hy.resize(nmax * len, 0.0);
+            if fast.hx.len() != nmax * len {
+                fast.hx.resize(nmax * len, 0.0);
+                fast.hy.resize(nmax * len, 0.0);
+            }
             let mut i = 0;
             for st in group.iter() {
-                let m = st.num_targets();
-                for j in 0..nmax {
-                    let (hx, hy) = (
-                        &mut fast.hx[j * len + i..j * len + i + m],
-                        &mut fast.hy[j * len + i..j * len + i + m],
-                    );
-                    match st.herders.get(j) {
-                        Some(h) => {
-                            hx.fill(h.x);
-                            hy.fill(h.y);
-                        }
-                        None => {
-                            hx.copy_from_slice(&fast.tx[i..i + m]);
-                            hy.copy_from_slice(&fast.ty[i..i + m]);
-                        }
+                for (k, t) in st.targets.iter().enumerate() {
+                    for j in 0..nmax {
+                        let h = st.herders.get(j).unwrap_or(t);
+                        fast.hx[j * len + i + k] = h.x;
+                        fast.hy[j * len + i + k] = h.y;
                     }
                 }
-                i += m;
+                i += st.num_targets();
             }
             fast.run_per_lane(self.isa, nmax, lambda, s);
+            // The noise, episode by episode in target order (x then y), as `step` draws it.
+            for a in [&mut fast.vx, &mut fast.vy, &mut fast.nx, &mut fast.ny] {
+                a.resize(len, 0.0);
+            }
             let mut i = 0;
-            for (st, rng) in group.iter_mut().zip(rngs[start..g].iter_mut()) {
+            for (st, rng) in group.iter().zip(rngs[start..g].iter_mut()) {
+                for (k, v) in st.velocities.iter().enumerate() {
+                    fast.vx[i + k] = v.x;
+                    fast.vy[i + k] = v.y;
+                    fast.nx[i + k] = rng.sample(StandardNormal);
+                    fast.ny[i + k] = rng.sample(StandardNormal);
+                }
+                i += st.num_targets();
+            }
+            match p.speed_clamp {
+                SpeedClamp::PerComponent => {
+                    let u = UpdateConsts {
+                        c: p.c,
+                        zeta: p.zeta,
+                        dt: p.dt,
+                        noise: p.sigma * sqrt_dt,
+                        v_max: p.v_max_t,
+                        l: (p.boundary == Boundary::Clamp).then_some(p.l),
+                        semi: p.integrator == Integrator::SemiImplicit,
+                    };
+                    fast::update(self.isa, u, fast);
+                }
+                SpeedClamp::Norm => {
+                    for k in 0..len {
+                        let (mut t, mut v) = (
+                            Vec2::new(fast.tx[k], fast.ty[k]),
+                            Vec2::new(fast.vx[k], fast.vy[k]),
+                        );
+                        let f = Vec2::new(fast.fx[k], fast.fy[k]);
+                        let noise = Vec2::new(fast.nx[k], fast.ny[k]);
+                        update_with_noise(&p, sqrt_dt, &mut t, &mut v, f, noise);
+                        (fast.tx[k], fast.ty[k], fast.vx[k], fast.vy[k]) = (t.x, t.y, v.x, v.y);
+                    }
+                }
+            }
+            let mut i = 0;
+            for st in group.iter_mut() {
                 let n = st.num_herders();
                 for (k, (t, v)) in st
                     .targets
@@ -438,8 +468,8 @@ impl Simulator {
                     .zip(st.velocities.iter_mut())
                     .enumerate()
                 {
-                    let f = Vec2::new(fast.fx[i + k], fast.fy[i + k]);
-                    update_target(&p, sqrt_dt, t, v, f, rng);
+                    *t = Vec2::new(fast.tx[i + k], fast.ty[i + k]);
+                    *v = Vec2::new(fast.vx[i + k], fast.vy[i + k]);
                 }
                 move_herders(&p, st, &controls[off..off + n]);
                 i += st.num_targets();
@@ -483,9 +513,21 @@ fn update_target<R: Rng + ?Sized>(
 ) {
     let nx: f64 = rng.sample(StandardNormal);
     let ny: f64 = rng.sample(StandardNormal);
+    update_with_noise(p, sqrt_dt, t, v, f, Vec2::new(nx, ny));
+}
+
+/// [`update_target`] with its two normals drawn already.
+#[inline(always)]
+fn update_with_noise(
+    p: &ModelParams,
+    sqrt_dt: f64,
+    t: &mut Vec2,
+    v: &mut Vec2,
+    f: Vec2,
+    noise: Vec2,
+) {
     let v_old = *v;
-    let mut v_new =
-        v_old + (f * p.c - v_old * p.zeta) * p.dt + Vec2::new(nx, ny) * (p.sigma * sqrt_dt);
+    let mut v_new = v_old + (f * p.c - v_old * p.zeta) * p.dt + noise * (p.sigma * sqrt_dt);
     v_new = bound_speed(p.speed_clamp, v_new, p.v_max_t);
     let v_pos = match p.integrator {
         Integrator::Explicit => v_old,
