@@ -300,6 +300,7 @@ fn run() -> Result<()> {
         threads: args.threads,
         capture_every: None,
         capture_episodes: 0,
+        ..ValidationConfig::default()
     };
     let episode = match args.pick.as_deref() {
         None => args.episode,

@@ -30,7 +30,7 @@ use shepherd_rl::env::{
     Sticky, TargetOrder, TargetSelector, ValidationConfig, validate,
 };
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
-use shepherd_rl::sim::{InitialCondition, RadiusLaw};
+use shepherd_rl::sim::{Engine, InitialCondition, RadiusLaw};
 
 #[derive(Parser, Debug)]
 #[command(about = "Validate a driver + selector on a shepherding scenario")]
@@ -88,6 +88,10 @@ struct Args {
     /// (descending distance from the goal; not in the paper; for networks trained with it).
     #[arg(long, default_value = "index")]
     target_order: String,
+    /// Simulator engine: exact (the reference trajectories) or fast (the vectorised logistic
+    /// kernel with the crate's own exp; not bit-identical, see shepherd_sim::Engine).
+    #[arg(long, default_value = "exact")]
+    engine: String,
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -128,6 +132,7 @@ struct Summary {
     target_order: String,
     sticky: bool,
     switch_margin: Option<f64>,
+    engine: String,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -281,6 +286,11 @@ fn run() -> Result<()> {
         } else {
             0
         },
+        engine: match args.engine.as_str() {
+            "exact" => Engine::Exact,
+            "fast" => Engine::Fast,
+            other => bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
+        },
     };
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(
@@ -337,6 +347,7 @@ fn run() -> Result<()> {
         target_order: cfg.target_order.name().into(),
         sticky: args.sticky,
         switch_margin: args.switch_margin,
+        engine: args.engine.clone(),
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,
@@ -350,10 +361,15 @@ fn run() -> Result<()> {
         commit: provenance.commit,
     };
     println!(
-        "{} driver={} selector={} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
+        "{} driver={} selector={}{} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
         out.scenario,
         out.driver,
         out.selector,
+        if args.engine == "exact" {
+            String::new()
+        } else {
+            format!(" engine={}", args.engine)
+        },
         out.herders,
         out.targets,
         out.episodes,

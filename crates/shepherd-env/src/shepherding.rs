@@ -132,6 +132,19 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         })
     }
 
+    /// Selects how the simulator evaluates the herders' repulsion from now on:
+    /// [`Engine::Exact`](shepherd_sim::Engine::Exact) (the default, the reference trajectories)
+    /// or [`Engine::Fast`](shepherd_sim::Engine::Fast) (vectorised, not bit-identical; see
+    /// [`shepherd_sim::Engine`]). Kept across resets.
+    pub fn set_engine(&mut self, engine: shepherd_sim::Engine) {
+        self.sim.set_engine(engine);
+    }
+
+    /// The simulator's engine.
+    pub fn engine(&self) -> shepherd_sim::Engine {
+        self.sim.engine()
+    }
+
     /// The configuration.
     pub fn config(&self) -> &EnvConfig {
         &self.cfg

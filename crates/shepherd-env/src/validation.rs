@@ -5,6 +5,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use shepherd_sim::Engine;
+
 use crate::config::EnvConfig;
 use crate::controller::{DrivingController, TargetSelector};
 use crate::error::EnvError;
@@ -32,6 +34,10 @@ pub struct ValidationConfig {
     pub capture_every: Option<u64>,
     /// How many episodes to capture.
     pub capture_episodes: u64,
+    /// The simulator's engine ([`Engine::Exact`] by default; [`Engine::Fast`] is vectorised and
+    /// not bit-identical, see [`shepherd_sim::Engine`]).
+    #[serde(default)]
+    pub engine: Engine,
 }
 
 impl Default for ValidationConfig {
@@ -43,6 +49,7 @@ impl Default for ValidationConfig {
             threads: 0,
             capture_every: None,
             capture_episodes: 0,
+            engine: Engine::Exact,
         }
     }
 }
@@ -138,6 +145,7 @@ pub fn validation_episode<S: TargetSelector, D: DrivingController>(
     driver: D,
 ) -> Result<EpisodeRecord, EnvError> {
     let mut env = ShepherdingEnv::new(*cfg, driver)?;
+    env.set_engine(v.engine);
     if i < v.capture_episodes {
         env.capture_trajectory(v.capture_every);
     }

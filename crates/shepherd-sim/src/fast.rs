@@ -77,6 +77,12 @@ impl Isa {
 /// `y` is clamped to `±Y_MAX` before the range reduction, so that `2^k` stays a normal number;
 /// at `y ≥ Y_MAX` (`e^y > 1e307`) the weight is set to exactly 0 (it is below `1e-307`).
 const Y_MAX: f64 = 708.0;
+
+/// From `y ≥ Y_ZERO` on the weight is set to exactly 0: it is below `e^{-40}` ≈ 4.2e-18 there,
+/// far inside the engine's `1e-15` bound, and the exact engine's weight `½(1 − tanh x)` is already
+/// exactly 0 from `y = 2x ≈ 38.1` on (`tanh` rounds to 1). A vector whose lanes are all that far
+/// skips the `exp` (most pairs of a spread layout), with the same result as computing it.
+const Y_ZERO: f64 = 40.0;
 /// `1.5·2^52`: adding it rounds a number of magnitude `< 2^51` to an integer (ties to even),
 /// and leaves that integer in the low mantissa bits.
 const MAGIC: f64 = 6_755_399_441_055_744.0;
@@ -103,8 +109,8 @@ const C: [f64; 12] = [
 
 /// The force coefficient of one pair: `w(r)/r` with `w = 1/(1 + e^y)`, `y = (r − λ)·s`,
 /// `s = 2β/λ`, `r = √(dx² + dy²)`; the pair's force is `(dx, dy)·coef`. Zero when `r = 0` (a
-/// herder on the target: zero force, as in the exact kernel) and when `y ≥ 708` (weight below
-/// `1e-307`, as the exact kernel's `tanh` rounds to 1 far earlier). Never NaN for finite input.
+/// herder on the target: zero force, as in the exact kernel) and when `y ≥ 40` (weight below
+/// 4.2e-18; the exact kernel's `tanh` has rounded to 1 from `y ≈ 38.1` on). Never NaN for finite input.
 ///
 /// The operations, in this order, are those of every vectorised variant.
 ///
@@ -153,6 +159,8 @@ trait Lanes: Copy {
     unsafe fn exp2_bits(self) -> Self;
     /// `if r > 0 && y < y_max { self } else { 0 }`.
     unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self;
+    /// Whether every lane has `self ≥ b` (false for a NaN lane).
+    unsafe fn all_ge(self, b: Self) -> bool;
 }
 
 impl Lanes for f64 {
@@ -206,6 +214,10 @@ impl Lanes for f64 {
     #[inline(always)]
     unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self {
         if r > 0.0 && y < y_max { self } else { 0.0 }
+    }
+    #[inline(always)]
+    unsafe fn all_ge(self, b: Self) -> bool {
+        self >= b
     }
 }
 
@@ -274,6 +286,10 @@ mod x86 {
                 _mm256_and_pd(self, _mm256_and_pd(pos, below))
             }
         }
+        #[inline(always)]
+        unsafe fn all_ge(self, b: Self) -> bool {
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(self, b)) == 0xF }
+        }
     }
 
     impl Lanes for __m512d {
@@ -333,6 +349,10 @@ mod x86 {
                 _mm512_maskz_mov_pd(pos & below, self)
             }
         }
+        #[inline(always)]
+        unsafe fn all_ge(self, b: Self) -> bool {
+            unsafe { _mm512_cmp_pd_mask::<_CMP_GE_OQ>(self, b) == 0xFF }
+        }
     }
 }
 
@@ -364,26 +384,30 @@ unsafe fn coef_v<V: Lanes>(dx: V, dy: V, lambda: V, s: V) -> V {
     unsafe {
         let r = dx.mul(dx).add(dy.mul(dy)).sqrt();
         let y = r.sub(lambda).mul(s);
+        let y_zero = V::splat(Y_ZERO);
+        if y.all_ge(y_zero) {
+            return V::splat(0.0);
+        }
         let e = exp_v(y);
         let one = V::splat(1.0);
         let coef = one.div(one.add(e).mul(r));
-        coef.keep(r, y, V::splat(Y_MAX))
+        coef.keep(r, y, y_zero)
     }
 }
 
 /// The logistic `1/(1 + e^{2x}) = ½(1 − tanh x)` with the fast engine's `exp`: in `[0, 1]`,
-/// exactly 0 for `2x ≥ 708`, within `1e-15` of `½(1 − tanh x)` for every `x` (see [`pair_coef`]).
+/// exactly 0 for `2x ≥ 40`, within `1e-15` of `½(1 − tanh x)` for every `x` (see [`pair_coef`]).
 #[inline]
 pub fn logistic_weight(x: f64) -> f64 {
     weight_at(2.0 * x)
 }
 
-/// `1/(1 + e^y)`, 0 for `y ≥ 708`.
+/// `1/(1 + e^y)`, 0 for `y ≥ 40`.
 #[inline(always)]
 fn weight_at(y: f64) -> f64 {
     // Same steps as `coef_v` with `r` folded out: `1/(1 + e^y)`.
     let w = 1.0 / (1.0 + exp_clamped(y));
-    if y < Y_MAX { w } else { 0.0 }
+    if y < Y_ZERO { w } else { 0.0 }
 }
 
 /// The fast engine's kernel weight at distance `d`: `1/(1 + e^{2β(d − λ)/λ})`, with the argument

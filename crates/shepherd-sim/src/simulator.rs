@@ -83,7 +83,10 @@ pub struct Simulator {
 /// // Same noise, kernels equal to rounding: the trajectories agree closely.
 /// assert!((a.targets[0] - b.targets[0]).norm() < 1e-9);
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Engine {
     /// The kernel with `libm`'s `tanh`, one target at a time (bit-for-bit the reference).
     #[default]
@@ -350,6 +353,17 @@ impl Simulator {
                     update_target(&p, sqrt_dt, t, v, f, rng);
                 }
             }
+            // Fewer targets than one vector: the scalar lane, with no packing (the same
+            // operations in the same order as the vectorised kernel, so the same bits).
+            None if m < crate::fast::LANES => {
+                let herders = &state.herders;
+                for (t, v) in state.targets.iter_mut().zip(state.velocities.iter_mut()) {
+                    let f = herders.iter().fold(Vec2::zeros(), |acc, &h| {
+                        acc + pair_repulsion_fast(*t, h, lambda, s)
+                    });
+                    update_target(&p, sqrt_dt, t, v, f, rng);
+                }
+            }
             None => {
                 let fast = &mut self.fast;
                 fast.load_targets(state.targets.iter().copied());
@@ -383,7 +397,9 @@ impl Simulator {
         let (mut e, mut off) = (0, 0);
         while e < states.len() {
             let (n, m) = sizes(&states[e]);
-            if self.cutoff_for(n, m).is_some() {
+            // Cell-list episodes, and episodes of fewer targets than one vector (whose scalar
+            // step with the far-pair skip measured faster than packing them), step alone.
+            if m < crate::fast::LANES || self.cutoff_for(n, m).is_some() {
                 self.step_fast(&mut states[e], &controls[off..off + n], &mut rngs[e]);
                 off += n;
                 e += 1;
@@ -392,7 +408,10 @@ impl Simulator {
             let (start, mut g, mut total, mut nmax) = (e, e, 0, 0);
             while g < states.len() {
                 let (n, m) = sizes(&states[g]);
-                if self.cutoff_for(n, m).is_some() || (g > start && total + m > CHUNK) {
+                if m < crate::fast::LANES
+                    || self.cutoff_for(n, m).is_some()
+                    || (g > start && total + m > CHUNK)
+                {
                     break;
                 }
                 total += m;

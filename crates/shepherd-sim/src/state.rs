@@ -85,6 +85,27 @@ impl State {
         self.targets.len()
     }
 
+    /// Every coordinate's bits, herders, then targets, then velocities (x before y): for
+    /// comparing states bit for bit, which `==` cannot do when a value is NaN and does not do
+    /// for the sign of a zero.
+    ///
+    /// ```
+    /// use shepherd_sim::{State, Vec2};
+    /// let a = State::at_rest(vec![Vec2::new(0.0, 1.0)], vec![Vec2::new(-0.0, 2.0)]).unwrap();
+    /// let b = State::at_rest(vec![Vec2::new(0.0, 1.0)], vec![Vec2::new(0.0, 2.0)]).unwrap();
+    /// assert_eq!(a, b); // -0.0 == 0.0
+    /// assert_ne!(a.bit_pattern(), b.bit_pattern());
+    /// assert_eq!(a.bit_pattern().len(), 2 * (1 + 1 + 1));
+    /// ```
+    pub fn bit_pattern(&self) -> Vec<u64> {
+        self.herders
+            .iter()
+            .chain(&self.targets)
+            .chain(&self.velocities)
+            .flat_map(|v| [v.x.to_bits(), v.y.to_bits()])
+            .collect()
+    }
+
     /// Checks that `velocities` matches `targets` and every coordinate is finite
     /// ([`SimError::NonFiniteValue`]) and within `±`[`MAX_COORDINATE`]
     /// ([`SimError::OutOfRange`]); the first offending agent is named, herders before targets

@@ -585,16 +585,8 @@ mod strategies {
 
     /// `==` on states with NaN is false; compare bits.
     fn bitwise_eq(a: &State, b: &State) -> bool {
-        let bits = |s: &State| -> Vec<u64> {
-            s.herders
-                .iter()
-                .chain(&s.targets)
-                .chain(&s.velocities)
-                .flat_map(|v| [v.x.to_bits(), v.y.to_bits()])
-                .collect()
-        };
         (a.herders.len(), a.targets.len(), a.velocities.len())
             == (b.herders.len(), b.targets.len(), b.velocities.len())
-            && bits(a) == bits(b)
+            && a.bit_pattern() == b.bit_pattern()
     }
 }

@@ -25,17 +25,12 @@ use shepherd_sim::{Engine, InitialCondition, ModelParams, Simulator, State, Vec2
 const EPS: f64 = f64::EPSILON;
 
 fn bits(s: &State) -> Vec<u64> {
-    s.herders
-        .iter()
-        .chain(&s.targets)
-        .chain(&s.velocities)
-        .flat_map(|v| [v.x.to_bits(), v.y.to_bits()])
-        .collect()
+    s.bit_pattern()
 }
 
 /// `1/(1 + e^{2x})` vs `½(1 − tanh x)` within `1e-15` on a grid of 1.6 million points over
 /// `[−400, 400]` (denser near 0, where the weight changes), plus the extremes; in `[0, 1]`,
-/// non-increasing, exactly 0 from `2x ≥ 708`, exactly 1 far left, never NaN.
+/// non-increasing, exactly 0 from `2x ≥ 40`, exactly 1 far left, never NaN.
 #[test]
 fn weight_matches_tanh_on_a_dense_grid() {
     let mut worst = (0.0f64, 0.0f64);
@@ -59,7 +54,7 @@ fn weight_matches_tanh_on_a_dense_grid() {
         assert!(w <= prev, "not non-increasing at step {i}");
         prev = w;
     }
-    for x in [354.0, 354.1, 1e10, 1e300, f64::MAX, f64::INFINITY] {
+    for x in [20.0, 20.5, 354.0, 1e10, 1e300, f64::MAX, f64::INFINITY] {
         assert_eq!(logistic_weight(x), 0.0, "{x}");
     }
     for x in [-40.0, -1e10, -f64::MAX, f64::NEG_INFINITY] {

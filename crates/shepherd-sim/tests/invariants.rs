@@ -23,12 +23,7 @@ fn params_and_state(e: f64, nmax: usize, mmax: usize) -> impl Strategy<Value = R
 }
 
 fn bits(s: &State) -> Vec<u64> {
-    s.herders
-        .iter()
-        .chain(&s.targets)
-        .chain(&s.velocities)
-        .flat_map(|v| [v.x.to_bits(), v.y.to_bits()])
-        .collect()
+    s.bit_pattern()
 }
 
 const EPS: f64 = f64::EPSILON;
