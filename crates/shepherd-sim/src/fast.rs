@@ -91,7 +91,8 @@ const INV_LN2: f64 = std::f64::consts::LOG2_E;
 /// `k·ln2_hi` is exact for `|k| < 2^21` and `y − k·ln2_hi` is exact (Sterbenz).
 const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
 const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
-/// `1/k!`, `k = 13, 12, …, 2` (Horner order; the last two coefficients, 1 and 1, are inline).
+/// `1/k!`, `k = 13, 12, …, 2` (`C[13 − k]`; the coefficients of `ρ⁰` and `ρ¹`, 1 and 1, are
+/// inline).
 const C: [f64; 12] = [
     1.0 / 6_227_020_800.0,
     1.0 / 479_001_600.0,
@@ -118,7 +119,7 @@ const C: [f64; 12] = [
 /// and `ρ = y − k·ln 2 ∈ [−0.347, 0.347]`, computed as `(y − k·ln2_hi) − k·ln2_lo` (first step
 /// exact, error of the second ≤ ½ ulp(ρ) ≈ 3e-17, `ln2_hi + ln2_lo` is `ln 2` to 1e-27
 /// relative). The degree-13 Taylor polynomial truncates at `ρ¹⁴/14! ≤ 4.2e-18`, and its
-/// Horner evaluation adds a few ulps (≤ 4.4e-16 relative); scaling by `2^k` is exact. So `e^y`
+/// Estrin evaluation adds a few ulps (≤ 4.4e-16 relative); scaling by `2^k` is exact. So `e^y`
 /// carries a relative error `ε ≤ 5e-16`, and since `|∂w/∂ ln e^y| = w(1 − w) ≤ ¼` the weight
 /// has an absolute error ≤ `ε/4 + ½ ulp(w)` ≈ 2.4e-16. The exact kernel `½(1 − tanh x)` itself
 /// carries up to `½ ulp(1 − tanh x) + ½·ulp(tanh)` ≈ 2.2e-16 near `x → −∞`, so the two differ
@@ -366,13 +367,24 @@ unsafe fn exp_v<V: Lanes>(y: V) -> V {
         let kf = t.sub(magic);
         let hi = yc.sub(kf.mul(V::splat(LN2_HI)));
         let rho = hi.sub(kf.mul(V::splat(LN2_LO)));
-        let mut p = V::splat(C[0]);
-        for &c in &C[1..] {
-            p = p.mul(rho).add(V::splat(c));
-        }
+        // Σ_{k=0}^{13} ρ^k/k! by Estrin's scheme (pairs, then powers ρ², ρ⁴, ρ⁸): four levels
+        // of dependent multiply-adds instead of Horner's thirteen, so the scalar lane (small
+        // episodes) is not latency-bound.
+        let a = |k: usize| V::splat(C[13 - k]);
         let one = V::splat(1.0);
-        p = p.mul(rho).add(one);
-        p = p.mul(rho).add(one);
+        let r2 = rho.mul(rho);
+        let r4 = r2.mul(r2);
+        let r8 = r4.mul(r4);
+        let q0 = one.add(rho);
+        let q1 = a(2).add(a(3).mul(rho));
+        let q2 = a(4).add(a(5).mul(rho));
+        let q3 = a(6).add(a(7).mul(rho));
+        let q4 = a(8).add(a(9).mul(rho));
+        let q5 = a(10).add(a(11).mul(rho));
+        let q6 = a(12).add(a(13).mul(rho));
+        let s0 = q0.add(q1.mul(r2)).add(q2.add(q3.mul(r2)).mul(r4));
+        let s1 = q4.add(q5.mul(r2)).add(q6.mul(r4));
+        let p = s0.add(s1.mul(r8));
         // `t`'s low bits hold `k` (two's complement); `k + 1023 ∈ [2, 2044]` is the exponent.
         p.mul(t.exp2_bits())
     }
