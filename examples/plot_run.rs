@@ -46,9 +46,20 @@ fn run() -> Result<()> {
     };
     let cm_col = col("cm");
     let (mut rewards, mut cms) = (Vec::new(), Vec::new());
-    for line in lines {
+    for (k, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
-        rewards.push(f[reward_col].parse::<f64>()?);
+        // Row k + 2 of the file (the header is row 1); a run killed mid-write may leave a short
+        // last row: report it, never index past it.
+        let reward = f
+            .get(reward_col)
+            .and_then(|s| s.parse::<f64>().ok())
+            .with_context(|| {
+                format!(
+                    "{path:?} row {}: malformed (no number in column cumulative_reward): {line:?}",
+                    k + 2
+                )
+            })?;
+        rewards.push(reward);
         if let Some(c) = cm_col
             && let Some(v) = f.get(c).and_then(|s| s.parse::<f64>().ok())
         {

@@ -159,9 +159,12 @@ struct Args {
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     torch_threads: i32,
-    /// Output directory.
+    /// Output directory (refused if it exists and is not empty, unless --force).
     #[arg(long, default_value = "runs/driving")]
     out: PathBuf,
+    /// Write into a non-empty --out, overwriting the files of the run that is there.
+    #[arg(long, default_value_t = false)]
+    force: bool,
     /// Also write the trained network and its sidecar here (e.g. crates/shepherd-policy/pretrained).
     #[arg(long)]
     ship_to: Option<PathBuf>,
@@ -187,7 +190,7 @@ fn run() -> Result<()> {
     let args = Args::parse();
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
-    fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
 
     let env_cfg = DrivingConfig {
         horizon: args.horizon,

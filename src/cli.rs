@@ -28,6 +28,53 @@ pub fn exit_on_error(result: anyhow::Result<()>) {
     }
 }
 
+/// Makes `dir` ready for a run's outputs: creates it (and its parents) if missing. A directory
+/// that exists and holds anything is refused, naming one of its entries, unless `force` (then
+/// its files are overwritten as the run writes them), so that a rerun into the same `--out` never
+/// silently truncates an earlier run's `episodes.csv` or replaces its best network.
+///
+/// ```
+/// use shepherd_rl::cli::prepare_out_dir;
+/// let dir = std::env::temp_dir().join(format!("shepherd-rl-out-doc-{}", std::process::id()));
+/// std::fs::remove_dir_all(&dir).ok();
+/// prepare_out_dir(&dir, false).unwrap(); // created
+/// prepare_out_dir(&dir, false).unwrap(); // empty: fine
+/// std::fs::write(dir.join("episodes.csv"), "episode\n").unwrap();
+/// let e = prepare_out_dir(&dir, false).unwrap_err().to_string();
+/// assert!(e.contains("not empty") && e.contains("episodes.csv") && e.contains("--force"), "{e}");
+/// prepare_out_dir(&dir, true).unwrap(); // --force
+/// std::fs::remove_dir_all(&dir).ok();
+/// ```
+pub fn prepare_out_dir(dir: &std::path::Path, force: bool) -> anyhow::Result<()> {
+    use anyhow::Context;
+    match std::fs::read_dir(dir) {
+        Ok(mut entries) => {
+            if let Some(first) = entries.next() {
+                let first = first
+                    .with_context(|| format!("reading {}", dir.display()))?
+                    .file_name();
+                if !force {
+                    anyhow::bail!(
+                        "--out {} is not empty (it holds {}{}); this run would overwrite its files: \
+                         choose a new directory, or pass --force to overwrite",
+                        dir.display(),
+                        first.to_string_lossy(),
+                        if entries.next().is_some() {
+                            " and more"
+                        } else {
+                            ""
+                        }
+                    );
+                }
+            }
+            Ok(())
+        }
+        Err(_) if dir.exists() => anyhow::bail!("--out {} is not a directory", dir.display()),
+        Err(_) => std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating --out {}", dir.display())),
+    }
+}
+
 /// A number for a summary line with `decimals` digits, or "–" when there is nothing to report
 /// (NaN, e.g. the mean settling time of a run without a success).
 ///

@@ -182,9 +182,12 @@ pub struct SelectionArgs {
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
-    /// Output directory.
+    /// Output directory (refused if it exists and is not empty, unless --force).
     #[arg(long, default_value = "runs/selection")]
     pub out: PathBuf,
+    /// Write into a non-empty --out, overwriting the files of the run that is there.
+    #[arg(long, default_value_t = false)]
+    pub force: bool,
     /// Base name of the weights file.
     #[arg(long, default_value = "selection")]
     pub name: String,
@@ -382,7 +385,7 @@ pub struct SelectionRun {
 pub fn train_selection(args: &SelectionArgs, driver_mlp: PlainMlp) -> anyhow::Result<SelectionRun> {
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
-    fs::create_dir_all(&args.out)?;
+    crate::cli::prepare_out_dir(&args.out, args.force)?;
     let base = if args.unbounded {
         Scenario::Large10h100t.config()
     } else {

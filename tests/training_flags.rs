@@ -36,6 +36,7 @@ fn run(dir: &std::path::Path, init: &std::path::Path, obs_scale: &str) -> PlainM
 #[test]
 fn init_then_export_without_training_returns_the_same_network() {
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-init-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
     std::fs::create_dir_all(&tmp).unwrap();
     let init = PlainMlp::seeded_uniform(&[14, 512, 256, 5], 11).unwrap();
     let init_path = tmp.join("init.safetensors");
@@ -50,5 +51,34 @@ fn init_then_export_without_training_returns_the_same_network() {
     for (p, q) in a.iter().zip(&b) {
         assert!((p - q).abs() <= 1e-4 * q.abs().max(1.0), "{a:?} vs {b:?}");
     }
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn a_non_empty_out_is_refused_unless_forced() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-refuse-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    std::fs::create_dir_all(&tmp).unwrap();
+    std::fs::write(tmp.join("episodes.csv"), "an earlier run\n").unwrap();
+    let args = |force: bool| {
+        let mut a = vec!["train_selection", "--episodes", "1", "--horizon", "50"];
+        a.extend(["--learning-starts", "50000", "--eval-every", "0"]);
+        a.extend(["--out", tmp.to_str().unwrap()]);
+        if force {
+            a.push("--force");
+        }
+        SelectionArgs::parse_from(a)
+    };
+    let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+    let e = train_selection(&args(false), driver.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not empty") && e.contains("episodes.csv"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(tmp.join("episodes.csv")).unwrap(),
+        "an earlier run\n"
+    );
+    // --force gets past the check (one short episode, then its files).
+    train_selection(&args(true), driver).unwrap();
     std::fs::remove_dir_all(&tmp).ok();
 }
