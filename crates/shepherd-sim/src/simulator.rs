@@ -394,12 +394,15 @@ impl Simulator {
         let sqrt_dt = p.dt.sqrt();
         let (lambda, s) = (p.lambda, 2.0 * p.beta / p.lambda);
         let sizes = |st: &State| (st.num_herders(), st.num_targets());
+        // Cell-list episodes, and episodes of fewer targets than one vector (whose scalar step
+        // with the far-pair skip measured faster than packing them), step alone.
+        let alone = |sim: &Self, (n, m): (usize, usize)| {
+            m < crate::fast::LANES || sim.cutoff_for(n, m).is_some()
+        };
         let (mut e, mut off) = (0, 0);
         while e < states.len() {
             let (n, m) = sizes(&states[e]);
-            // Cell-list episodes, and episodes of fewer targets than one vector (whose scalar
-            // step with the far-pair skip measured faster than packing them), step alone.
-            if m < crate::fast::LANES || self.cutoff_for(n, m).is_some() {
+            if alone(self, (n, m)) {
                 self.step_fast(&mut states[e], &controls[off..off + n], &mut rngs[e]);
                 off += n;
                 e += 1;
@@ -408,10 +411,7 @@ impl Simulator {
             let (start, mut g, mut total, mut nmax) = (e, e, 0, 0);
             while g < states.len() {
                 let (n, m) = sizes(&states[g]);
-                if m < crate::fast::LANES
-                    || self.cutoff_for(n, m).is_some()
-                    || (g > start && total + m > CHUNK)
-                {
+                if alone(self, (n, m)) || (g > start && total + m > CHUNK) {
                     break;
                 }
                 total += m;
