@@ -8,15 +8,19 @@
 //! | `B.safetensors` | online network only, F32, names `net.0.weight`, `net.0.bias`, `net.2.weight`, … (PyTorch `nn.Sequential` layout; loads directly into [`plain_mlp::PlainMlp::from_safetensors_file`] or a PyTorch `nn.Sequential` via `load_state_dict`) |
 //! | `B.train.safetensors` | training state: target network (`target.net.0.weight`, …) and optimiser moments (`optim.m`, `optim.v`, flat in parameter order) |
 //! | `B.json` | [`CheckpointMeta`]: format version, config, network shape, step counters, ε, seed, RNG positions |
+//! | `B.replay.safetensors` | only from [`DqnAgent::save_full`]: the whole replay buffer ([`ReplayBuffer::to_safetensors_bytes`]) |
 //!
 //! Each file is written to a temporary file in the same directory, flushed, and renamed over
 //! the destination, so a crash never leaves a half-written file under the final name. The
 //! sidecar is written last.
 //!
-//! [`DqnAgent::load`] restores everything except the replay buffer (which is not saved; a
-//! resumed agent refills it before training again). After `save` + `load`, weights, target
-//! weights, optimiser state, counters, ε and RNG positions are bit-equal, so training continues
-//! exactly as it would have (given the same replay content).
+//! [`DqnAgent::load`] restores everything except the replay buffer (which `save` does not
+//! write; a resumed agent refills it before training again). After `save` + `load`, weights,
+//! target weights, optimiser state, counters, ε and RNG positions are bit-equal, so training
+//! continues exactly as it would have given the same replay content. [`DqnAgent::save_full`]
+//! and [`DqnAgent::load_full`] also carry the buffer, so training continues exactly, full stop
+//! (tested in `tests/full_checkpoint.rs`: the resumed agent's weights equal the
+//! uninterrupted agent's bit for bit).
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -29,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{STREAM_EXPLORE, STREAM_REPLAY, seeded};
 use crate::network::TensorMap;
-use crate::{DqnAgent, DqnConfig, DqnError};
+use crate::{DqnAgent, DqnConfig, DqnError, ReplayBuffer};
 
 /// Format tag written into every sidecar.
 pub const CHECKPOINT_FORMAT: &str = "dqn-core/1";
@@ -67,6 +71,12 @@ pub struct CheckpointMeta {
     pub rng_explore_word_pos: String,
     /// Word position of the replay-sampling RNG (decimal u128).
     pub rng_replay_word_pos: String,
+    /// Set by [`DqnAgent::save_full`]: the replay buffer's
+    /// [`total_pushed`](crate::ReplayBuffer::total_pushed) at save time, which
+    /// [`DqnAgent::load_full`] checks against `B.replay.safetensors` (a buffer file from
+    /// another save is refused). Absent in weights-and-state checkpoints.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replay_total_pushed: Option<u64>,
 }
 
 /// The three file names of checkpoint base `path`: `(weights, train_state, sidecar)`.
@@ -86,6 +96,13 @@ pub fn checkpoint_paths(path: impl AsRef<Path>) -> (PathBuf, PathBuf, PathBuf) {
         with(".train.safetensors"),
         with(".json"),
     )
+}
+
+/// The replay-buffer file of checkpoint base `path` (written by [`DqnAgent::save_full`]):
+/// `B.replay.safetensors`.
+pub fn replay_path(path: impl AsRef<Path>) -> PathBuf {
+    let (weights, _, _) = checkpoint_paths(path);
+    weights.with_extension("replay.safetensors")
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DqnError + '_ {
@@ -182,6 +199,90 @@ impl DqnAgent {
     /// Saves a checkpoint under base path `path` (see the [`checkpoint`](crate::checkpoint)
     /// module for the three files and their names). Existing files are replaced atomically.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), DqnError> {
+        self.save_impl(path.as_ref(), None)
+    }
+
+    /// [`save`](Self::save) plus the whole replay buffer, bit for bit, as
+    /// `B.replay.safetensors` ([`replay_path`]): everything [`load_full`](Self::load_full)
+    /// needs to continue training exactly as this agent would have (same weights, target,
+    /// optimiser moments, counters, ε position, both RNG streams, and buffer).
+    ///
+    /// Each of the four files is replaced atomically, the sidecar last, but not the four
+    /// together: a process killed in the middle of a save over an older checkpoint can leave
+    /// a mixed set, which `load_full` detects (the sidecar records the buffer's
+    /// `total_pushed`) and refuses. Trainers that must survive a kill at any point save each
+    /// checkpoint under a fresh base path and then point to it (as `shepherd-rl`'s trainers
+    /// do).
+    ///
+    /// ```
+    /// use dqn_core::{DqnAgent, DqnConfig, Transition};
+    /// let cfg = DqnConfig { batch_size: 2, learning_starts: 2, hidden_sizes: vec![4],
+    ///     ..DqnConfig::default() };
+    /// let mut agent = DqnAgent::new(1, 2, cfg).unwrap();
+    /// for i in 0..5 {
+    ///     let a = agent.act(&[i as f32]).unwrap();
+    ///     agent.observe(Transition { obs: vec![i as f32], action: a, reward: 1.0,
+    ///         next_obs: vec![0.0], terminated: true, truncated: false }).unwrap();
+    /// }
+    /// let dir = std::env::temp_dir().join(format!("dqn-full-doc-{}", std::process::id()));
+    /// std::fs::create_dir_all(&dir).unwrap();
+    /// agent.save_full(dir.join("agent")).unwrap();
+    /// let back = DqnAgent::load_full(dir.join("agent")).unwrap();
+    /// assert_eq!(back.buffer(), agent.buffer());
+    /// assert_eq!(back.online_parameters().unwrap(), agent.online_parameters().unwrap());
+    /// # std::fs::remove_dir_all(&dir).unwrap();
+    /// ```
+    pub fn save_full(&self, path: impl AsRef<Path>) -> Result<(), DqnError> {
+        let path = path.as_ref();
+        let replay = replay_path(path);
+        write_atomic(&replay, &self.buffer.to_safetensors_bytes()?)?;
+        self.save_impl(path, Some(self.buffer.total_pushed()))
+    }
+
+    /// Loads a checkpoint written by [`save_full`](Self::save_full): [`load`](Self::load)
+    /// plus the replay buffer. Fails with [`DqnError::BadCheckpoint`] when the sidecar was
+    /// written by [`save`](Self::save) (no buffer recorded), or the buffer file is missing,
+    /// malformed, of another capacity or observation length, or from another save.
+    pub fn load_full(path: impl AsRef<Path>) -> Result<Self, DqnError> {
+        let path = path.as_ref();
+        let (_, _, meta_path) = checkpoint_paths(path);
+        let replay = replay_path(path);
+        let mut agent = Self::load_impl(path, true)?;
+        let bad = |reason: String| DqnError::BadCheckpoint {
+            path: replay.clone(),
+            reason,
+        };
+        let bytes = std::fs::read(&replay).map_err(io_err(&replay))?;
+        let buffer =
+            ReplayBuffer::from_safetensors_bytes(&bytes).map_err(|e| bad(format!("{e}")))?;
+        let json = std::fs::read(&meta_path).map_err(io_err(&meta_path))?;
+        let meta: CheckpointMeta =
+            serde_json::from_slice(&json).map_err(|source| DqnError::Json {
+                path: meta_path.clone(),
+                source,
+            })?;
+        if meta.replay_total_pushed != Some(buffer.total_pushed()) {
+            return Err(bad(format!(
+                "holds {} pushed transitions, the sidecar {} records {:?}: not from the same save",
+                buffer.total_pushed(),
+                meta_path.display(),
+                meta.replay_total_pushed
+            )));
+        }
+        if buffer.capacity() != agent.config.buffer_size || buffer.obs_dim() != agent.obs_dim {
+            return Err(bad(format!(
+                "capacity {} / obs_dim {}, the agent has buffer_size {} / obs_dim {}",
+                buffer.capacity(),
+                buffer.obs_dim(),
+                agent.config.buffer_size,
+                agent.obs_dim
+            )));
+        }
+        agent.buffer = buffer;
+        Ok(agent)
+    }
+
+    fn save_impl(&self, path: &Path, replay_total_pushed: Option<u64>) -> Result<(), DqnError> {
         let (weights_path, train_path, meta_path) = checkpoint_paths(path);
         let online = self.online.named_tensors()?;
         let target = self.target.named_tensors()?;
@@ -214,6 +315,7 @@ impl DqnAgent {
             optimizer_step: self.optim.step,
             rng_explore_word_pos: self.rng.get_word_pos().to_string(),
             rng_replay_word_pos: self.replay_rng.get_word_pos().to_string(),
+            replay_total_pushed,
         };
         let json = serde_json::to_vec_pretty(&meta).map_err(|source| DqnError::Json {
             path: meta_path.clone(),
@@ -231,6 +333,10 @@ impl DqnAgent {
     /// online one and the optimiser starts fresh. Weights whose shapes differ from the
     /// sidecar's shape give [`DqnError::ShapeMismatch`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self, DqnError> {
+        Self::load_impl(path.as_ref(), false)
+    }
+
+    fn load_impl(path: &Path, full: bool) -> Result<Self, DqnError> {
         let (weights_path, train_path, meta_path) = checkpoint_paths(path);
         let json = std::fs::read(&meta_path).map_err(io_err(&meta_path))?;
         let meta: CheckpointMeta =
@@ -258,6 +364,14 @@ impl DqnAgent {
         }
         let weights = read_f32_tensors(&weights_path)?;
         agent.online.load_named(&weights)?;
+        if full && meta.replay_total_pushed.is_none() {
+            return Err(bad(
+                "written by `save`, not `save_full`: it holds no replay buffer".into(),
+            ));
+        }
+        if full && !train_path.exists() {
+            return Err(bad(format!("{} is missing", train_path.display())));
+        }
         if train_path.exists() {
             let train = read_f32_tensors(&train_path)?;
             let target = strip_prefix(&train, "target.");

@@ -52,11 +52,11 @@ mod network;
 mod replay;
 
 pub use agent::DqnAgent;
-pub use checkpoint::{CHECKPOINT_FORMAT, CheckpointMeta, checkpoint_paths};
+pub use checkpoint::{CHECKPOINT_FORMAT, CheckpointMeta, checkpoint_paths, replay_path};
 pub use config::{
     ActivationKind, DeviceChoice, DqnConfig, Exploration, LossKind, OptimizerKind, TargetUpdateUnit,
 };
 pub use error::DqnError;
 pub use plain_mlp;
-pub use replay::{Batch, ReplayBuffer, Transition};
+pub use replay::{Batch, REPLAY_FORMAT, ReplayBuffer, Transition};
 pub use tch;

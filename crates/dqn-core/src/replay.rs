@@ -71,7 +71,7 @@ pub struct Batch {
 /// let b = buf.sample(4, &mut rng).unwrap(); // with replacement
 /// assert!(b.obs.iter().all(|&o| o == 1.0 || o == 2.0));
 /// ```
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReplayBuffer {
     capacity: usize,
     obs_dim: usize,
@@ -286,5 +286,173 @@ impl ReplayBuffer {
             out.truncated.push(self.truncated[i]);
         }
         Ok(())
+    }
+}
+
+/// Format tag in the metadata of a serialised buffer.
+pub const REPLAY_FORMAT: &str = "dqn-core-replay/1";
+
+impl ReplayBuffer {
+    /// The whole buffer, bit for bit, as safetensors bytes: tensors `obs` and `next_obs`
+    /// (F32 `[len, obs_dim]`, physical slot order), `actions` (I64), `rewards` (F32),
+    /// `terminated` and `truncated` (U8), and metadata `capacity`, `obs_dim`, `pos`,
+    /// `total_pushed`. [`from_safetensors_bytes`](Self::from_safetensors_bytes) restores an
+    /// equal buffer (same slots, same write position), so sampling continues exactly.
+    ///
+    /// ```
+    /// use dqn_core::{ReplayBuffer, Transition};
+    /// let mut buf = ReplayBuffer::new(2, 1).unwrap();
+    /// for i in 0..3 {
+    ///     buf.push(Transition { obs: vec![i as f32], action: i, reward: -1.5, next_obs: vec![0.5],
+    ///         terminated: i == 2, truncated: false }).unwrap();
+    /// }
+    /// let bytes = buf.to_safetensors_bytes().unwrap();
+    /// assert_eq!(ReplayBuffer::from_safetensors_bytes(&bytes).unwrap(), buf);
+    /// ```
+    pub fn to_safetensors_bytes(&self) -> Result<Vec<u8>, DqnError> {
+        use safetensors::Dtype;
+        use safetensors::tensor::TensorView;
+        let bad = |e: safetensors::SafeTensorError| DqnError::BadCheckpoint {
+            path: std::path::PathBuf::from("<replay buffer>"),
+            reason: e.to_string(),
+        };
+        let len = self.len();
+        let f32s = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+        let actions: Vec<u8> = self
+            .actions
+            .iter()
+            .flat_map(|&a| (a as i64).to_le_bytes())
+            .collect();
+        let flags = |v: &[bool]| v.iter().map(|&b| b as u8).collect::<Vec<u8>>();
+        let tensors: [(&str, Dtype, Vec<usize>, Vec<u8>); 6] = [
+            ("obs", Dtype::F32, vec![len, self.obs_dim], f32s(&self.obs)),
+            (
+                "next_obs",
+                Dtype::F32,
+                vec![len, self.obs_dim],
+                f32s(&self.next_obs),
+            ),
+            ("actions", Dtype::I64, vec![len], actions),
+            ("rewards", Dtype::F32, vec![len], f32s(&self.rewards)),
+            ("terminated", Dtype::U8, vec![len], flags(&self.terminated)),
+            ("truncated", Dtype::U8, vec![len], flags(&self.truncated)),
+        ];
+        let views = tensors
+            .iter()
+            .map(|(name, dtype, shape, data)| {
+                TensorView::new(*dtype, shape.clone(), data).map(|v| (name.to_string(), v))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(bad)?;
+        let meta = std::collections::HashMap::from([
+            ("format".to_string(), REPLAY_FORMAT.to_string()),
+            ("capacity".to_string(), self.capacity.to_string()),
+            ("obs_dim".to_string(), self.obs_dim.to_string()),
+            ("pos".to_string(), self.pos.to_string()),
+            ("total_pushed".to_string(), self.total_pushed.to_string()),
+        ]);
+        safetensors::serialize(views, Some(meta)).map_err(bad)
+    }
+
+    /// Reads a buffer written by [`to_safetensors_bytes`](Self::to_safetensors_bytes).
+    /// Anything inconsistent (a missing tensor or field, a wrong dtype or shape, `len >
+    /// capacity`, a write position that a buffer of that length cannot have, a non-finite
+    /// value) is a [`DqnError::BadCheckpoint`].
+    pub fn from_safetensors_bytes(bytes: &[u8]) -> Result<Self, DqnError> {
+        use safetensors::{Dtype, SafeTensors};
+        let bad = |reason: String| DqnError::BadCheckpoint {
+            path: std::path::PathBuf::from("<replay buffer>"),
+            reason,
+        };
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("not safetensors: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+        let meta = header.metadata().clone().unwrap_or_default();
+        let field = |k: &str| -> Result<u64, DqnError> {
+            meta.get(k)
+                .ok_or_else(|| bad(format!("metadata lacks `{k}`")))?
+                .parse::<u64>()
+                .map_err(|e| bad(format!("metadata `{k}`: {e}")))
+        };
+        if meta.get("format").map(String::as_str) != Some(REPLAY_FORMAT) {
+            return Err(bad(format!(
+                "format {:?}, expected `{REPLAY_FORMAT}`",
+                meta.get("format")
+            )));
+        }
+        let to_usize = |k: &str| -> Result<usize, DqnError> {
+            usize::try_from(field(k)?).map_err(|_| bad(format!("`{k}` does not fit usize")))
+        };
+        let (capacity, obs_dim, pos) = (
+            to_usize("capacity")?,
+            to_usize("obs_dim")?,
+            to_usize("pos")?,
+        );
+        let total_pushed = field("total_pushed")?;
+        let mut buf = ReplayBuffer::new(capacity, obs_dim)?;
+        let tensor = |name: &str, dtype: Dtype| -> Result<(Vec<usize>, &[u8]), DqnError> {
+            let v = st
+                .tensor(name)
+                .map_err(|e| bad(format!("tensor `{name}`: {e}")))?;
+            if v.dtype() != dtype {
+                return Err(bad(format!(
+                    "tensor `{name}` is {:?}, expected {dtype:?}",
+                    v.dtype()
+                )));
+            }
+            Ok((v.shape().to_vec(), v.data()))
+        };
+        let (shape, _) = tensor("actions", Dtype::I64)?;
+        let len = *shape.first().unwrap_or(&usize::MAX);
+        if shape.len() != 1 || len > capacity {
+            return Err(bad(format!(
+                "`actions` has shape {shape:?}, capacity {capacity}"
+            )));
+        }
+        let expect_pos = if len < capacity { len % capacity } else { pos };
+        if pos >= capacity || pos != expect_pos || total_pushed < len as u64 {
+            return Err(bad(format!(
+                "write position {pos} / total {total_pushed} impossible for {len} of {capacity}"
+            )));
+        }
+        let f32s = |name: &str, want: &[usize]| -> Result<Vec<f32>, DqnError> {
+            let (shape, data) = tensor(name, Dtype::F32)?;
+            if shape != want {
+                return Err(bad(format!(
+                    "`{name}` has shape {shape:?}, expected {want:?}"
+                )));
+            }
+            let v: Vec<f32> = data
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(bad(format!("`{name}` holds a non-finite value")));
+            }
+            Ok(v)
+        };
+        let flags = |name: &str| -> Result<Vec<bool>, DqnError> {
+            let (shape, data) = tensor(name, Dtype::U8)?;
+            if shape != [len] || data.iter().any(|&b| b > 1) {
+                return Err(bad(format!("`{name}` is not {len} flags of 0 or 1")));
+            }
+            Ok(data.iter().map(|&b| b == 1).collect())
+        };
+        buf.obs = f32s("obs", &[len, obs_dim])?;
+        buf.next_obs = f32s("next_obs", &[len, obs_dim])?;
+        buf.rewards = f32s("rewards", &[len])?;
+        buf.actions = tensor("actions", Dtype::I64)?
+            .1
+            .chunks_exact(8)
+            .map(|c| {
+                let a = i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+                usize::try_from(a).map_err(|_| bad(format!("negative action {a}")))
+            })
+            .collect::<Result<_, _>>()?;
+        buf.terminated = flags("terminated")?;
+        buf.truncated = flags("truncated")?;
+        buf.pos = pos;
+        buf.total_pushed = total_pushed;
+        Ok(buf)
     }
 }

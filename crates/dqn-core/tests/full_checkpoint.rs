@@ -1,0 +1,169 @@
+//! `save_full` / `load_full`: a resumed agent continues bit for bit, and torn or foreign
+//! checkpoint sets are refused.
+use std::path::PathBuf;
+
+use dqn_core::{
+    DqnAgent, DqnConfig, DqnError, Exploration, ReplayBuffer, Transition, checkpoint_paths,
+    replay_path,
+};
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dqn-full-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn config() -> DqnConfig {
+    DqnConfig {
+        learning_rate: 1e-3,
+        // Small enough that the ring wraps during the test.
+        buffer_size: 50,
+        learning_starts: 8,
+        batch_size: 8,
+        train_freq: 2,
+        target_update_interval: 7,
+        hidden_sizes: vec![16, 8],
+        exploration: Exploration::Linear {
+            initial: 1.0,
+            final_eps: 0.1,
+            decay_steps: 60,
+        },
+        double_dqn: true,
+        seed: 7,
+        ..DqnConfig::default()
+    }
+}
+
+/// Step `i` of a made-up environment: the observation depends on `i` only, the reward on the
+/// action the agent took, so the run depends on the agent's exploration stream.
+fn run_steps(agent: &mut DqnAgent, steps: std::ops::Range<u64>) {
+    for i in steps {
+        let mut env = ChaCha8Rng::seed_from_u64(i);
+        let obs: Vec<f32> = (0..3).map(|_| env.random_range(-1.0..1.0)).collect();
+        let next_obs: Vec<f32> = (0..3).map(|_| env.random_range(-1.0..1.0)).collect();
+        let action = agent.act(&obs).unwrap();
+        agent
+            .observe(Transition {
+                obs,
+                action,
+                reward: if action == (i % 4) as usize {
+                    1.0
+                } else {
+                    -0.25
+                },
+                next_obs,
+                terminated: i % 13 == 12,
+                truncated: i % 29 == 28,
+            })
+            .unwrap();
+    }
+}
+
+#[test]
+fn a_resumed_agent_ends_bit_identical_to_the_uninterrupted_one() {
+    let dir = tmp_dir("resume");
+    let mut straight = DqnAgent::new(3, 4, config()).unwrap();
+    run_steps(&mut straight, 0..200);
+
+    let mut first = DqnAgent::new(3, 4, config()).unwrap();
+    run_steps(&mut first, 0..117);
+    first.save_full(dir.join("mid")).unwrap();
+    drop(first);
+    let mut resumed = DqnAgent::load_full(dir.join("mid")).unwrap();
+    run_steps(&mut resumed, 117..200);
+
+    let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
+    assert_eq!(
+        bits(resumed.online_parameters().unwrap()),
+        bits(straight.online_parameters().unwrap())
+    );
+    assert_eq!(
+        bits(resumed.target_parameters().unwrap()),
+        bits(straight.target_parameters().unwrap())
+    );
+    assert_eq!(resumed.buffer(), straight.buffer());
+    assert_eq!(resumed.num_updates(), straight.num_updates());
+    assert_eq!(resumed.exploration_rate(), straight.exploration_rate());
+    // A plain `save` + `load` loses the buffer, so the same continuation differs.
+    let mut first = DqnAgent::new(3, 4, config()).unwrap();
+    run_steps(&mut first, 0..117);
+    first.save(dir.join("plain")).unwrap();
+    let mut lossy = DqnAgent::load(dir.join("plain")).unwrap();
+    assert!(lossy.buffer().is_empty());
+    run_steps(&mut lossy, 117..200);
+    assert_ne!(
+        bits(lossy.online_parameters().unwrap()),
+        bits(straight.online_parameters().unwrap())
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn bad_checkpoint(r: Result<DqnAgent, DqnError>) -> String {
+    match r {
+        Err(e @ DqnError::BadCheckpoint { .. }) => e.to_string(),
+        Err(e) => panic!("expected BadCheckpoint, got {e}"),
+        Ok(_) => panic!("expected an error"),
+    }
+}
+
+#[test]
+fn torn_and_foreign_sets_are_refused() {
+    let dir = tmp_dir("torn");
+    let mut agent = DqnAgent::new(3, 4, config()).unwrap();
+    run_steps(&mut agent, 0..30);
+    agent.save_full(dir.join("a")).unwrap();
+    let old_replay = std::fs::read(replay_path(dir.join("a"))).unwrap();
+    run_steps(&mut agent, 30..40);
+    agent.save_full(dir.join("a")).unwrap();
+    // A kill between the buffer file and the sidecar of a later save: an older buffer.
+    std::fs::write(replay_path(dir.join("a")), &old_replay).unwrap();
+    let msg = bad_checkpoint(DqnAgent::load_full(dir.join("a")));
+    assert!(msg.contains("not from the same save"), "{msg}");
+    // A checkpoint written by `save` has no buffer to resume from.
+    agent.save(dir.join("b")).unwrap();
+    let msg = bad_checkpoint(DqnAgent::load_full(dir.join("b")));
+    assert!(msg.contains("save_full"), "{msg}");
+    // `load` still reads a full checkpoint (the buffer file is ignored).
+    agent.save_full(dir.join("c")).unwrap();
+    assert!(DqnAgent::load(dir.join("c")).unwrap().buffer().is_empty());
+    // Garbage in the buffer file.
+    std::fs::write(replay_path(dir.join("c")), b"not a buffer").unwrap();
+    bad_checkpoint(DqnAgent::load_full(dir.join("c")));
+    // A missing training-state file.
+    agent.save_full(dir.join("d")).unwrap();
+    std::fs::remove_file(checkpoint_paths(dir.join("d")).1).unwrap();
+    bad_checkpoint(DqnAgent::load_full(dir.join("d")));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Any buffer (empty, partly filled, wrapped any number of times) round-trips exactly,
+    /// and sampling from the copy draws the same batches.
+    #[test]
+    fn buffers_round_trip(capacity in 1usize..20, obs_dim in 1usize..5, pushes in 0u64..70, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut buf = ReplayBuffer::new(capacity, obs_dim).unwrap();
+        for _ in 0..pushes {
+            buf.push(Transition {
+                obs: (0..obs_dim).map(|_| rng.random_range(-1e3..1e3)).collect(),
+                action: rng.random_range(0..1000),
+                reward: rng.random_range(-1.0..1.0),
+                next_obs: (0..obs_dim).map(|_| rng.random_range(-1e3..1e3)).collect(),
+                terminated: rng.random_bool(0.3),
+                truncated: rng.random_bool(0.3),
+            }).unwrap();
+        }
+        let back = ReplayBuffer::from_safetensors_bytes(&buf.to_safetensors_bytes().unwrap()).unwrap();
+        prop_assert_eq!(&back, &buf);
+        if !buf.is_empty() {
+            let (mut r1, mut r2) = (ChaCha8Rng::seed_from_u64(seed), ChaCha8Rng::seed_from_u64(seed));
+            prop_assert_eq!(buf.sample(16, &mut r1).unwrap(), back.sample(16, &mut r2).unwrap());
+        }
+    }
+}
