@@ -1,7 +1,7 @@
 //! # shepherd-rl
 //!
 //! Facade over the library crates of the workspace (and [`cli`], [`plot`], [`provenance`],
-//! [`training`] for the examples):
+//! [`resume`], [`training`] for the examples):
 //! - [`sim`]: the stochastic herder/target dynamics ([`shepherd_sim`]);
 //! - [`env`](mod@env): Gymnasium-shaped environments, rewards, metrics, validation ([`shepherd_env`]);
 //! - [`dqn`]: a generic DQN on libtorch ([`dqn_core`]);
@@ -22,6 +22,7 @@ pub mod herdability;
 pub mod plot;
 pub mod provenance;
 pub mod replay;
+pub mod resume;
 pub mod training;
 
 /// The Rust snippets of the README's "Using the crates" section, compiled and run as doctests so

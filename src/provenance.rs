@@ -1,9 +1,9 @@
 //! Provenance of a run: the command line, the git commit, the time — written into JSON sidecars.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Where a result came from.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Provenance {
     /// The command as invoked (program and arguments).
     pub command: String,

@@ -2,12 +2,11 @@
 //! `train_cooperative` (n = 2, m = 5, n̂ = 2): parameter sharing, one replay buffer, global reward.
 
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Parser;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -17,9 +16,10 @@ use crate::env::{
 };
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
+use crate::resume::{Checkpoints, Resumed, StopSignal};
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
-#[derive(Parser, Debug, Clone, Serialize)]
+#[derive(Parser, Debug, Clone, Serialize, Deserialize)]
 #[command(args_override_self = true)]
 pub struct SelectionArgs {
     /// Seed (environment streams, network init, exploration, replay sampling).
@@ -194,6 +194,53 @@ pub struct SelectionArgs {
     /// Also write the trained network and its sidecar here.
     #[arg(long)]
     pub ship_to: Option<PathBuf>,
+    /// Save a full checkpoint (agent, replay buffer, every counter and RNG position, the
+    /// evaluation history) into `<out>/resume/` every this many episodes, and always when the
+    /// run stops (0: only then). `--resume <out>` continues from the latest one.
+    #[arg(long, default_value_t = 20)]
+    pub checkpoint_every: u64,
+    /// Continue the run in this directory from its latest checkpoint, with the run's own
+    /// flags (only --max-seconds and --torch-threads may be given beside it). The resumed run
+    /// ends with the same networks, byte for byte, as the uninterrupted one.
+    #[arg(long)]
+    #[serde(skip)]
+    pub resume: Option<PathBuf>,
+}
+
+/// The flags a `--resume` command line may hold.
+#[derive(Parser, Debug, Clone)]
+struct ResumeArgs {
+    /// The run directory.
+    #[arg(long)]
+    resume: PathBuf,
+    /// This invocation's time budget (the run's own `--max-seconds` is not reused).
+    #[arg(long)]
+    max_seconds: Option<f64>,
+    /// libtorch intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    torch_threads: i32,
+}
+
+/// What a selection trainer's checkpoint holds beside the agent (`state.json`); non-finite
+/// numbers are stored as `null`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SelectionState {
+    args: SelectionArgs,
+    provenance: Provenance,
+    episodes_done: u64,
+    successes: u64,
+    rewards: Vec<f64>,
+    cms: Vec<f64>,
+    evals: Vec<(u64, f64, Option<f64>, Option<f64>)>,
+    best: Option<(u64, f64, Option<f64>)>,
+    wall_s: f64,
+    invocations: u64,
+}
+
+const BEST_FILE: &str = "best.safetensors";
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
 }
 
 /// The best greedy evaluation seen so far during a training run, with the network's weights
@@ -296,16 +343,15 @@ pub fn write_result(
     json: &str,
     ship_to: Option<&Path>,
 ) -> anyhow::Result<PathBuf> {
+    use crate::dqn::checkpoint::write_atomic;
     let result = out.join(format!("{name}.safetensors"));
-    match best {
-        Some(b) => fs::write(&result, &b.weights)?,
-        None => fs::write(&result, last_weights)?,
-    }
-    fs::write(out.join("run.json"), json)?;
+    let weights = best.as_ref().map_or(last_weights, |b| b.weights.as_slice());
+    write_atomic(&result, weights)?;
+    write_atomic(&out.join("run.json"), json.as_bytes())?;
     if let Some(dir) = ship_to {
         fs::create_dir_all(dir)?;
-        fs::copy(&result, dir.join(format!("{name}.safetensors")))?;
-        fs::write(dir.join(format!("{name}.json")), json)?;
+        write_atomic(&dir.join(format!("{name}.safetensors")), weights)?;
+        write_atomic(&dir.join(format!("{name}.json")), json.as_bytes())?;
     }
     Ok(result)
 }
@@ -381,11 +427,58 @@ pub struct SelectionRun {
     pub files: Vec<PathBuf>,
 }
 
-/// Trains a selection network with the given driving network.
+/// Trains a selection network with the given driving network (a fresh run into `args.out`).
 pub fn train_selection(args: &SelectionArgs, driver_mlp: PlainMlp) -> anyhow::Result<SelectionRun> {
+    train_selection_until(args, driver_mlp, &StopSignal::never())
+}
+
+/// [`train_selection`] that also stops (like `--max-seconds`) once `stop` is raised.
+pub fn train_selection_until(
+    args: &SelectionArgs,
+    driver_mlp: PlainMlp,
+    stop: &StopSignal,
+) -> anyhow::Result<SelectionRun> {
+    crate::cli::prepare_out_dir(&args.out, args.force)?;
+    run_selection(args, driver_mlp, None, stop)
+}
+
+/// Continues the run in `out` from its latest checkpoint ([`Checkpoints`]) with the run's
+/// own arguments and driving network, `max_seconds` being this invocation's budget. The
+/// networks it ends with are byte-identical to those of the uninterrupted run.
+pub fn resume_selection(
+    out: &Path,
+    max_seconds: Option<f64>,
+    torch_threads: i32,
+    stop: &StopSignal,
+) -> anyhow::Result<SelectionRun> {
+    let ckpts = Checkpoints::of(out);
+    let resumed: Resumed<SelectionState> = ckpts.load()?;
+    let mut args = resumed.state.args.clone();
+    args.out = out.to_path_buf();
+    args.max_seconds = max_seconds;
+    args.torch_threads = torch_threads;
+    let driver = load_driver(&args)?;
+    run_selection(&args, driver, Some(resumed), stop)
+}
+
+/// The `--driver` network of `args`, or the shipped one.
+fn load_driver(args: &SelectionArgs) -> anyhow::Result<PlainMlp> {
+    use anyhow::Context;
+    Ok(match &args.driver {
+        Some(p) => PlainMlp::from_safetensors_file(p)
+            .with_context(|| format!("loading --driver {}", p.display()))?,
+        None => crate::policy::pretrained::driving_network()?,
+    })
+}
+
+fn run_selection(
+    args: &SelectionArgs,
+    driver_mlp: PlainMlp,
+    resumed: Option<Resumed<SelectionState>>,
+    stop: &StopSignal,
+) -> anyhow::Result<SelectionRun> {
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
-    crate::cli::prepare_out_dir(&args.out, args.force)?;
     let base = if args.unbounded {
         Scenario::Large10h100t.config()
     } else {
@@ -405,7 +498,7 @@ pub fn train_selection(args: &SelectionArgs, driver_mlp: PlainMlp) -> anyhow::Re
         ..base
     };
     let driver = MlpDriver::new(driver_mlp, cfg.model.v_max_h)?;
-    train_with_driver(args, cfg, driver, provenance)
+    train_with_driver(args, cfg, driver, provenance, resumed, stop)
 }
 
 fn train_with_driver<D: DrivingController + Clone + Sync>(
@@ -413,6 +506,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     cfg: EnvConfig,
     driver: D,
     provenance: Provenance,
+    resumed: Option<Resumed<SelectionState>>,
+    stop: &StopSignal,
 ) -> anyhow::Result<SelectionRun> {
     let radii = args.ic_radii.clone().unwrap_or_default();
     if radii.iter().any(|r| !r.is_finite() || *r <= 0.0) {
@@ -463,7 +558,6 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         target_update_interval: args.target_update_interval.max(1) as usize,
         ..DqnConfig::default()
     };
-    let mut agent = DqnAgent::new(obs_dim, cfg.m_hat, config.clone())?;
     let scale = args.obs_scale;
     if !scale.is_finite() || scale <= 0.0 {
         anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");
@@ -473,12 +567,71 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         obs.iter_mut().flatten().for_each(|x| *x *= scale);
         obs
     };
-    if let Some(p) = &args.init {
-        use anyhow::Context;
-        // The file takes raw positions; the agent sees them times obs_scale.
-        let raw = PlainMlp::from_safetensors_file(p)
-            .with_context(|| format!("loading --init {}", p.display()))?;
-        agent.load_weights_from_bytes(&safetensors_bytes(&raw.with_input_scale(1.0 / scale)?)?)?;
+    let ckpts = Checkpoints::of(&args.out);
+    let csv_path = args.out.join("episodes.csv");
+    let mut agent;
+    let mut csv;
+    let mut state;
+    let mut best: Option<BestNetwork> = None;
+    match resumed {
+        Some(r) => {
+            if r.agent.config() != &config || r.agent.obs_dim() != obs_dim {
+                anyhow::bail!(
+                    "the checkpoint in {} was made with another agent configuration",
+                    r.dir.display()
+                );
+            }
+            if let Some((episode, success_rate, tau)) = r.state.best {
+                let weights = r
+                    .file(BEST_FILE)?
+                    .ok_or_else(|| anyhow::anyhow!("{} lacks {BEST_FILE}", r.dir.display()))?;
+                best = Some(BestNetwork {
+                    episode,
+                    success_rate,
+                    settling_time: tau.unwrap_or(f64::INFINITY),
+                    weights,
+                });
+            }
+            csv = crate::resume::truncate_rows(&csv_path, r.state.episodes_done)?;
+            agent = r.agent;
+            state = r.state;
+            state.invocations += 1;
+            eprintln!(
+                "resuming {} after {} episodes ({} decisions)",
+                args.out.display(),
+                state.episodes_done,
+                agent.num_steps()
+            );
+        }
+        None => {
+            agent = DqnAgent::new(obs_dim, cfg.m_hat, config.clone())?;
+            if let Some(p) = &args.init {
+                use anyhow::Context;
+                // The file takes raw positions; the agent sees them times obs_scale.
+                let raw = PlainMlp::from_safetensors_file(p)
+                    .with_context(|| format!("loading --init {}", p.display()))?;
+                agent.load_weights_from_bytes(&safetensors_bytes(
+                    &raw.with_input_scale(1.0 / scale)?,
+                )?)?;
+            }
+            csv = fs::File::create(&csv_path)?;
+            crate::resume::append_line(
+                &mut csv,
+                "episode,steps,success,settling_time,cumulative_reward,cm,epsilon,wall_s",
+            )?;
+            state = SelectionState {
+                args: args.clone(),
+                provenance: provenance.clone(),
+                episodes_done: 0,
+                successes: 0,
+                rewards: Vec::new(),
+                cms: Vec::new(),
+                evals: Vec::new(),
+                best: None,
+                wall_s: 0.0,
+                invocations: 1,
+            };
+        }
     }
     // The exported network takes raw positions.
     let export = |agent: &DqnAgent| -> anyhow::Result<PlainMlp> {
@@ -488,17 +641,28 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} ep ({eta} left)  {msg}",
     )?);
-    let mut csv = fs::File::create(args.out.join("episodes.csv"))?;
-    writeln!(
-        csv,
-        "episode,steps,success,settling_time,cumulative_reward,cm,epsilon,wall_s"
-    )?;
+    bar.set_position(state.episodes_done);
     let start = Instant::now();
-    let (mut rewards, mut cms) = (Vec::new(), Vec::new());
+    let wall_before = state.wall_s;
+    let wall = |start: &Instant| wall_before + start.elapsed().as_secs_f64();
     let mut actions = vec![0usize; cfg.herders];
-    let mut successes = 0u64;
-    let mut best: Option<BestNetwork> = None;
-    let mut evals: Vec<(u64, f64, f64, Option<f64>)> = Vec::new();
+    // Saves the checkpoint of the state after `state.episodes_done` episodes.
+    let checkpoint = |agent: &DqnAgent,
+                      state: &mut SelectionState,
+                      best: &Option<BestNetwork>,
+                      wall_s: f64|
+     -> anyhow::Result<()> {
+        state.best = best
+            .as_ref()
+            .map(|b| (b.episode, b.success_rate, finite(b.settling_time)));
+        state.wall_s = wall_s;
+        let files: Vec<(&str, &[u8])> = best
+            .as_ref()
+            .map(|b| (BEST_FILE, b.weights.as_slice()))
+            .into_iter()
+            .collect();
+        ckpts.save(state.episodes_done, agent, &*state, &files)
+    };
     let mut eval_cfg = EnvConfig {
         selection_window: 1,
         herders: args.eval_herders.unwrap_or(cfg.herders),
@@ -515,10 +679,11 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         "sensed" => true,
         other => anyhow::bail!("unknown --reward '{other}' (global or sensed)"),
     };
-    for ep in 0..args.episodes {
+    for ep in state.episodes_done..args.episodes {
         if args
             .max_seconds
             .is_some_and(|s| start.elapsed().as_secs_f64() > s)
+            || stop.raised()
         {
             break;
         }
@@ -568,29 +733,31 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         if (ep + 1) % args.target_update_interval.max(1) == 0 {
             agent.update_target()?;
         }
-        successes += last.settling_time.is_some() as u64;
-        writeln!(
-            csv,
-            "{},{},{},{},{:.3},{},{},{:.2}",
-            ep,
-            last.step,
-            last.settling_time.is_some() as u8,
-            last.settling_time.map_or(String::new(), |t| t.to_string()),
-            last.cumulative_reward,
-            last.cm.map_or(String::new(), |c| format!("{c:.4}")),
-            agent.exploration_rate(),
-            start.elapsed().as_secs_f64()
+        state.successes += last.settling_time.is_some() as u64;
+        crate::resume::append_line(
+            &mut csv,
+            &format!(
+                "{},{},{},{},{:.3},{},{},{:.2}",
+                ep,
+                last.step,
+                last.settling_time.is_some() as u8,
+                last.settling_time.map_or(String::new(), |t| t.to_string()),
+                last.cumulative_reward,
+                last.cm.map_or(String::new(), |c| format!("{c:.4}")),
+                agent.exploration_rate(),
+                wall(&start)
+            ),
         )?;
-        rewards.push(last.cumulative_reward);
+        state.rewards.push(last.cumulative_reward);
         if let Some(c) = last.cm {
-            cms.push(c);
+            state.cms.push(c);
         }
         bar.set_message(format!(
             "R {:>10.0} steps {:>5} cm {} succ {:.2} eps {:.4}",
             last.cumulative_reward,
             last.step,
             last.cm.map_or("-".into(), |c| format!("{c:.2}")),
-            successes as f64 / (ep + 1) as f64,
+            state.successes as f64 / (ep + 1) as f64,
             agent.exploration_rate()
         ));
         bar.inc(1);
@@ -612,12 +779,15 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                 ..ValidationConfig::default()
             };
             let s = validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?;
-            evals.push((ep + 1, s.success_rate, s.settling_time_mean, s.cm));
+            state
+                .evals
+                .push((ep + 1, s.success_rate, finite(s.settling_time_mean), s.cm));
             if args.save_every_eval {
-                fs::write(
-                    args.out
+                crate::dqn::checkpoint::write_atomic(
+                    &args
+                        .out
                         .join(format!("{}-ep{}.safetensors", args.name, ep + 1)),
-                    safetensors_bytes(&mlp)?,
+                    &safetensors_bytes(&mlp)?,
                 )?;
             }
             let better = BestNetwork::consider(
@@ -643,9 +813,15 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                 )
             });
         }
+        state.episodes_done = ep + 1;
+        if args.checkpoint_every > 0 && state.episodes_done % args.checkpoint_every == 0 {
+            checkpoint(&agent, &mut state, &best, wall(&start))?;
+        }
     }
     bar.finish();
-    let wall_s = start.elapsed().as_secs_f64();
+    let wall_s = wall(&start);
+    checkpoint(&agent, &mut state, &best, wall_s)?;
+    let (rewards, cms) = (&state.rewards, &state.cms);
     let episodes = rewards.len() as u64;
     let ckpt = args.out.join(format!("{}-last", args.name));
     agent.save(&ckpt)?;
@@ -662,10 +838,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     );
     files.extend(
         Figure::new(&title, "Episode", "Cumulative reward")
-            .with(Series::raw(pts(&rewards), (180, 200, 230)))
+            .with(Series::raw(pts(rewards), (180, 200, 230)))
             .with(Series::line(
                 "moving average (100)",
-                pts(&moving_average(&rewards, 100)),
+                pts(&moving_average(rewards, 100)),
                 BLUE,
             ))
             .save(args.out.join("learning_curve"))?,
@@ -673,10 +849,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     if !cms.is_empty() {
         files.extend(
             Figure::new(&title, "Episode", "Cooperative metric CM")
-                .with(Series::raw(pts(&cms), (240, 200, 180)))
+                .with(Series::raw(pts(cms), (240, 200, 180)))
                 .with(Series::line(
                     "moving average (100)",
-                    pts(&moving_average(&cms, 100)),
+                    pts(&moving_average(cms, 100)),
                     ORANGE,
                 ))
                 .save(args.out.join("cooperative_metric"))?,
@@ -698,7 +874,11 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         weights: String,
         #[serde(flatten)]
         selection: Selection,
-        evaluations: &'a [(u64, f64, f64, Option<f64>)],
+        evaluations: &'a [(u64, f64, Option<f64>, Option<f64>)],
+        /// Invocations that made the run (1 + the number of `--resume`s).
+        invocations: u64,
+        /// The first invocation's provenance (this one's is `provenance`).
+        first_provenance: &'a Provenance,
     }
     let run = Run {
         what: format!(
@@ -723,7 +903,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                 args.eval_episodes, args.eval_seed, args.eval_every
             ),
         ),
-        evaluations: &evals,
+        evaluations: &state.evals,
+        invocations: state.invocations,
+        first_provenance: &state.provenance,
     };
     let json = serde_json::to_string_pretty(&run)?;
     let result = write_result(
@@ -760,17 +942,32 @@ fn held_slot<D: DrivingController>(env: &ShepherdingEnv<D>, j: usize) -> Option<
 /// `preset` (so the user's flags override it), loads `--driver` (default: the shipped driving
 /// network), trains, and prints a summary.
 pub fn cli_main(preset: &[&str]) -> anyhow::Result<()> {
-    use anyhow::Context;
-    let mut argv: Vec<String> = std::env::args().take(1).collect();
+    let stop = StopSignal::install();
+    let user: Vec<String> = std::env::args().skip(1).collect();
+    let program: Vec<String> = std::env::args().take(1).collect();
+    if user
+        .iter()
+        .any(|a| a == "--resume" || a.starts_with("--resume="))
+    {
+        // The run's own flags come from its checkpoint; the preset is not applied again.
+        let r = ResumeArgs::parse_from(program.iter().chain(&user));
+        let run = resume_selection(&r.resume, r.max_seconds, r.torch_threads, &stop)?;
+        println!(
+            "resumed {}: {} episodes in all, {} decisions, {:.1} s; wrote {:?}",
+            r.resume.display(),
+            run.episodes,
+            run.decisions,
+            run.wall_s,
+            run.files
+        );
+        return Ok(());
+    }
+    let mut argv = program;
     argv.extend(preset.iter().map(|s| s.to_string()));
-    argv.extend(std::env::args().skip(1));
+    argv.extend(user);
     let args = SelectionArgs::parse_from(argv);
-    let driver = match &args.driver {
-        Some(p) => PlainMlp::from_safetensors_file(p)
-            .with_context(|| format!("loading --driver {}", p.display()))?,
-        None => crate::policy::pretrained::driving_network()?,
-    };
-    let run = train_selection(&args, driver)?;
+    let driver = load_driver(&args)?;
+    let run = train_selection_until(&args, driver, &stop)?;
     println!(
         "{} (n = {}): {} episodes, {} decisions, {:.1} s; wrote {:?}",
         args.name, args.herders, run.episodes, run.decisions, run.wall_s, run.files
