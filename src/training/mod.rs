@@ -1,5 +1,7 @@
-//! The target-selection training loop shared by `train_selection` (n = 1, m = 5) and
-//! `train_cooperative` (n = 2, m = 5, n̂ = 2): parameter sharing, one replay buffer, global reward.
+//! The trainers as library calls. This module: the target-selection training loop shared by
+//! `train_selection` (n = 1, m = 5) and `train_cooperative` (n = 2, m = 5, n̂ = 2): parameter
+//! sharing, one replay buffer, global reward. [`driving`]: the driving trainer. Every trainer
+//! is resumable ([`crate::resume`]).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -17,6 +19,8 @@ use crate::env::{
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
 use crate::resume::{Checkpoints, Resumed, StopSignal};
+
+pub mod driving;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
@@ -209,16 +213,16 @@ pub struct SelectionArgs {
 
 /// The flags a `--resume` command line may hold.
 #[derive(Parser, Debug, Clone)]
-struct ResumeArgs {
+pub(crate) struct ResumeArgs {
     /// The run directory.
     #[arg(long)]
-    resume: PathBuf,
+    pub(crate) resume: PathBuf,
     /// This invocation's time budget (the run's own `--max-seconds` is not reused).
     #[arg(long)]
-    max_seconds: Option<f64>,
+    pub(crate) max_seconds: Option<f64>,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
-    torch_threads: i32,
+    pub(crate) torch_threads: i32,
 }
 
 /// What a selection trainer's checkpoint holds beside the agent (`state.json`); non-finite
@@ -239,7 +243,7 @@ struct SelectionState {
 
 const BEST_FILE: &str = "best.safetensors";
 
-fn finite(x: f64) -> Option<f64> {
+pub(crate) fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
