@@ -50,6 +50,7 @@ use crate::sim::{State, Vec2};
 /// Command-line knobs of the driving trainer; defaults are the paper's.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
 #[command(about = "Train the driving controller (n = 1, m = 1) with DQN")]
+#[command(args_override_self = true)]
 pub struct DrivingArgs {
     /// Seed (environment streams, network init, exploration, replay sampling).
     #[arg(long, default_value_t = 0)]

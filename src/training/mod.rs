@@ -20,7 +20,9 @@ use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
 use crate::resume::{Checkpoints, Resumed, StopSignal};
 
+pub mod average;
 pub mod driving;
+pub mod recipe;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
@@ -466,7 +468,7 @@ pub fn resume_selection(
 }
 
 /// The `--driver` network of `args`, or the shipped one.
-fn load_driver(args: &SelectionArgs) -> anyhow::Result<PlainMlp> {
+pub(crate) fn load_driver(args: &SelectionArgs) -> anyhow::Result<PlainMlp> {
     use anyhow::Context;
     Ok(match &args.driver {
         Some(p) => PlainMlp::from_safetensors_file(p)

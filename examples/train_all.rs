@@ -1,0 +1,217 @@
+//! Train every shipped network from random initialisation with one command, then validate them.
+//!
+//! ```text
+//! cargo run --release --example train_all -- --out runs/all
+//! cargo run --release --example train_all -- --resume runs/all     # after a kill or Ctrl-C
+//! ```
+//!
+//! The recipe is `shepherd_rl::training::recipe::shipped` (docs/REPRODUCTION.md §3): driving
+//! stage 1, a wide-domain stage 2, a refinement and their mean; the 1h5t selection network; a
+//! cooperative base run, a shaped fine-tune, two fine-tunes with the averaged driver and the
+//! mean of 33 of their checkpoints. Independent stages run side by side (`--jobs`, default 2),
+//! each into `<out>/<stage>/`, resumable from its own checkpoints. At the end the three
+//! networks are validated like the Table (1h1t, 1h5t, 2h5t and 2h5t robustness on seeds
+//! `--table-seeds`, `--table-episodes` each) and `<out>/report.json` lists every stage's
+//! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
+//! stage for a few short episodes (CI: it checks the plumbing, not the networks).
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Parser;
+use serde::Serialize;
+use shepherd_rl::env::plain_mlp::PlainMlp;
+use shepherd_rl::env::{
+    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, validate,
+};
+use shepherd_rl::provenance::Provenance;
+use shepherd_rl::resume::StopSignal;
+use shepherd_rl::training::recipe::{self, Size, StageReport};
+
+#[derive(Parser, Debug, Serialize)]
+#[command(about = "Train every shipped network from scratch (the shipped recipe), then validate")]
+struct Args {
+    /// Output directory (refused if it exists and is not empty, unless --force or --resume).
+    #[arg(long, default_value = "runs/all")]
+    out: PathBuf,
+    /// Write into a non-empty --out, starting every stage again.
+    #[arg(long, default_value_t = false)]
+    force: bool,
+    /// Continue the recipe in this directory: finished stages are skipped, interrupted
+    /// trainers resume from their checkpoints.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Stages run at once where the recipe allows (one core each).
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Every stage a few short episodes (checks the plumbing; the networks are useless).
+    #[arg(long, default_value_t = false)]
+    quick: bool,
+    /// Validation episodes per Table row and seed (0: no Table).
+    #[arg(long, default_value_t = 1000)]
+    table_episodes: u64,
+    /// Validation seeds of the Table.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    table_seeds: Vec<u64>,
+    /// Threads of the Table's validation.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+#[derive(Serialize)]
+struct TableRow {
+    row: &'static str,
+    seed: u64,
+    goal: &'static str,
+    success_rate: f64,
+    settling_time_mean: Option<f64>,
+    cm: Option<f64>,
+    episodes: u64,
+}
+
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
+    let mut args = Args::parse();
+    let provenance = Provenance::capture();
+    let stop = StopSignal::install();
+    let start = Instant::now();
+    let resume = args.resume.is_some();
+    if let Some(dir) = &args.resume {
+        args.out = dir.clone();
+    } else {
+        shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
+    }
+    let size = if args.quick { Size::Quick } else { Size::Full };
+
+    // 1. The recipe, stage by stage.
+    let stages = recipe::shipped(&args.out, size, &[])?;
+    let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
+    if reports.iter().any(Option::is_none) {
+        println!(
+            "train_all stopped before the end; continue with --resume {}",
+            args.out.display()
+        );
+        return Ok(());
+    }
+    let reports: Vec<StageReport> = reports.into_iter().flatten().collect();
+    let result = |name: &str| -> Result<PlainMlp> {
+        let r = reports
+            .iter()
+            .find(|r| r.name == name)
+            .expect("a recipe stage");
+        Ok(PlainMlp::from_safetensors_file(&r.result)?)
+    };
+    let (driving, selection, cooperative) = (
+        result("driving")?,
+        result("selection")?,
+        result("cooperative")?,
+    );
+
+    // 2. The Table: the three networks on the validation protocol.
+    let mut table = Vec::new();
+    for &seed in &args.table_seeds {
+        for (row, scenario, goal, robust) in [
+            (
+                "1h1t driving",
+                Scenario::Driving1h1t,
+                "100 %, τ* ≤ 682",
+                false,
+            ),
+            ("1h5t selection", Scenario::Selection1h5t, "≥ 95 %", false),
+            (
+                "2h5t cooperative",
+                Scenario::Cooperative2h5t,
+                "100 %, τ* ≤ 3197, CM ≥ 0.9",
+                false,
+            ),
+            (
+                "2h5t robustness",
+                Scenario::Cooperative2h5t,
+                "≥ 99.8 %",
+                true,
+            ),
+        ] {
+            if args.table_episodes == 0 {
+                break;
+            }
+            let cfg = scenario.config();
+            let v = ValidationConfig {
+                episodes: args.table_episodes,
+                seed,
+                robust: robust.then_some(0.1),
+                threads: args.threads,
+                ..ValidationConfig::default()
+            };
+            let driver = || MlpDriver::new(driving.clone(), cfg.model.v_max_h);
+            let s: ValidationSummary = match scenario {
+                Scenario::Driving1h1t => {
+                    let d = driver()?;
+                    validate(&cfg, &v, |_| (FirstVisible, d.clone()), || {})?
+                }
+                _ => {
+                    let net = if scenario == Scenario::Selection1h5t {
+                        &selection
+                    } else {
+                        &cooperative
+                    };
+                    let sel = MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?;
+                    let d = driver()?;
+                    validate(&cfg, &v, |_| (sel.clone(), d.clone()), || {})?
+                }
+            };
+            let tau = s
+                .settling_time_mean
+                .is_finite()
+                .then_some(s.settling_time_mean);
+            println!(
+                "{row:<18} seed {seed}: success {:.1} %, τ* {}, CM {} ({} episodes; goal {goal})",
+                100.0 * s.success_rate,
+                tau.map_or("–".into(), |t| format!("{t:.0}")),
+                s.cm.map_or("–".into(), |c| format!("{c:.3}")),
+                s.episodes
+            );
+            table.push(TableRow {
+                row,
+                seed,
+                goal,
+                success_rate: s.success_rate,
+                settling_time_mean: tau,
+                cm: s.cm,
+                episodes: s.episodes,
+            });
+        }
+    }
+
+    // 3. The report.
+    #[derive(Serialize)]
+    struct Report<'a> {
+        provenance: &'a Provenance,
+        args: &'a Args,
+        stages: &'a [StageReport],
+        training_wall_s: f64,
+        table: &'a [TableRow],
+        wall_s: f64,
+    }
+    let training_wall_s = reports.iter().map(|r| r.wall_s).sum();
+    let report = Report {
+        provenance: &provenance,
+        args: &args,
+        stages: &reports,
+        training_wall_s,
+        table: &table,
+        wall_s: start.elapsed().as_secs_f64(),
+    };
+    let path = args.out.join("report.json");
+    shepherd_rl::dqn::checkpoint::write_atomic(&path, &serde_json::to_vec_pretty(&report)?)?;
+    println!(
+        "train_all: {} stages ({:.0} s of stage time), this invocation {:.0} s; wrote {}",
+        reports.len(),
+        training_wall_s,
+        start.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(())
+}

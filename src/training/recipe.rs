@@ -1,0 +1,518 @@
+//! `train_all`: the shipped networks' whole recipe, from random initialisation, as one call.
+//!
+//! [`shipped`] is the recipe: a plain list of stages, each a trainer's (or the averager's)
+//! command line exactly as docs/REPRODUCTION.md §3 gives it, with the paths between stages
+//! filled in. [`run`] runs the stages in dependency order, two at a time where they are
+//! independent (`jobs`), each into `<out>/<stage>/`, and writes `<out>/report.json` (each
+//! stage's command, seed, wall time and selected checkpoint) and the validation Table of the
+//! three networks it made. `resume` skips finished stages (`<out>/<stage>/stage.json`) and
+//! resumes an interrupted trainer stage from its own checkpoint, so a killed `train_all` loses
+//! at most a few episodes.
+
+use std::collections::{BTreeMap, HashSet};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use serde::{Deserialize, Serialize};
+
+use super::average::{AverageArgs, average_networks};
+use super::driving::{DrivingArgs, resume_driving, train_driving};
+use super::{SelectionArgs, load_driver, resume_selection, train_selection_until};
+use crate::dqn::checkpoint::write_atomic;
+use crate::resume::{Checkpoints, StopSignal};
+
+/// What one stage runs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub enum Task {
+    /// `train_driving` with these arguments.
+    Driving(DrivingArgs),
+    /// `train_selection` / `train_cooperative` with these arguments.
+    Selection(SelectionArgs),
+    /// `average_networks` with these arguments.
+    Average(AverageArgs),
+}
+
+/// One stage of a recipe.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Stage {
+    /// Its name, also its directory under the recipe's output.
+    pub name: String,
+    /// The stages whose outputs it reads.
+    pub needs: Vec<String>,
+    /// The equivalent command line (for the report and for a reader).
+    pub command: String,
+    /// What it runs.
+    pub task: Task,
+}
+
+/// How big a recipe is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Size {
+    /// The shipped recipe.
+    Full,
+    /// Every stage a few short episodes (CI: checks the plumbing, not the networks).
+    Quick,
+}
+
+fn stage(
+    name: &str,
+    needs: &[&str],
+    program: &str,
+    flags: Vec<String>,
+    out: &Path,
+) -> anyhow::Result<Stage> {
+    let dir = out.join(name);
+    let mut argv = vec![program.to_string()];
+    argv.extend(flags);
+    let task = match program {
+        "train_driving" => {
+            argv.extend(["--out".into(), dir.display().to_string()]);
+            Task::Driving(DrivingArgs::try_parse_from(&argv)?)
+        }
+        "train_selection" | "train_cooperative" => {
+            if program == "train_cooperative" {
+                argv.splice(
+                    1..1,
+                    ["--herders", "2", "--name", "cooperative"].map(String::from),
+                );
+            }
+            argv.extend(["--out".into(), dir.display().to_string()]);
+            Task::Selection(SelectionArgs::try_parse_from(&argv)?)
+        }
+        "average_networks" => Task::Average(AverageArgs::try_parse_from(&argv)?),
+        other => anyhow::bail!("unknown program {other}"),
+    };
+    Ok(Stage {
+        name: name.into(),
+        needs: needs.iter().map(|s| s.to_string()).collect(),
+        command: argv.join(" "),
+        task,
+    })
+}
+
+fn flags(s: &str) -> Vec<String> {
+    s.split_whitespace().map(String::from).collect()
+}
+
+/// The recipe of the three shipped networks (docs/REPRODUCTION.md §3), into `out`. `extra`
+/// flags go to every trainer stage after the recipe's own (so they override it).
+pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Stage>> {
+    let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
+    let quick = size == Size::Quick;
+    // (episodes, evaluation every, checkpoints averaged) of the stages whose length matters.
+    let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
+    let shrink_driving = if quick {
+        " --horizon 300 --learning-starts 100 --eval-every 2 --eval-episodes 2"
+    } else {
+        ""
+    };
+    let shrink_selection = if quick {
+        " --horizon 600 --nw 20 --learning-starts 20 --eval-every 2 --eval-episodes 2"
+    } else {
+        ""
+    };
+    let soup = |stage: &str, first: u64, last: u64, step: u64| -> Vec<String> {
+        (first..=last)
+            .step_by(step as usize)
+            .map(|e| p(stage, &format!("cooperative-ep{e}.safetensors")))
+            .collect()
+    };
+    let trainer = |f: String, shrink: &str| -> Vec<String> {
+        let mut v = flags(&(f + shrink));
+        v.extend(extra.iter().cloned());
+        v
+    };
+    let coop_flags = "--double-dqn --buffer-size 100000 --loss huber --reward-scale 0.001 \
+                      --eval-episodes 100";
+    let (aa_first, aa_step) = (n(2000, 2), n(200, 2));
+    let (ae_first, ae_step) = (n(1000, 2), n(200, 2));
+    let mut stages = vec![
+        // Driving: stage 1 from random initialisation, stage 2 on a wider domain, a
+        // refinement, and the mean of the last two.
+        stage(
+            "driving-1",
+            &[],
+            "train_driving",
+            trainer(
+                format!("--seed 0 --episodes {} --buffer-size 100000", n(4000, 4)),
+                shrink_driving,
+            ),
+            out,
+        )?,
+        stage(
+            "driving-2",
+            &["driving-1"],
+            "train_driving",
+            trainer(
+                format!(
+                    "--seed 0 --init {} --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 \
+                     --buffer-size 100000 --eval-episodes 300 --eval-p2p-episodes {} --episodes {}",
+                    p("driving-1", "driving.safetensors"),
+                    n(100, 1),
+                    n(600, 4)
+                ),
+                shrink_driving,
+            ),
+            out,
+        )?,
+        stage(
+            "driving-refine",
+            &["driving-2"],
+            "train_driving",
+            trainer(
+                format!(
+                    "--seed 0 --init {} --exploration-rate 0.03 --learning-rate 5e-5 \
+                     --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
+                     --eval-episodes 1000 --eval-p2p-episodes {} --episodes {}",
+                    p("driving-2", "driving.safetensors"),
+                    n(200, 1),
+                    n(150, 4)
+                ),
+                shrink_driving,
+            ),
+            out,
+        )?,
+        stage(
+            "driving",
+            &["driving-2", "driving-refine"],
+            "average_networks",
+            vec![
+                "--out".into(),
+                p("driving", "driving.safetensors"),
+                p("driving-2", "driving.safetensors"),
+                p("driving-refine", "driving.safetensors"),
+            ],
+            out,
+        )?,
+        // The 1h5t selection network, with the stage-2 driver.
+        stage(
+            "selection",
+            &["driving-2"],
+            "train_selection",
+            trainer(
+                format!(
+                    "--seed 0 --driver {} {coop_flags} --episodes {}",
+                    p("driving-2", "driving.safetensors"),
+                    n(20_000, 4)
+                ),
+                shrink_selection,
+            ),
+            out,
+        )?,
+        // The cooperative network: a base run, a shaped fine-tune, two fine-tunes with the
+        // averaged driver, and the mean of 33 of their checkpoints.
+        stage(
+            "cooperative-base",
+            &["driving-2"],
+            "train_cooperative",
+            trainer(
+                format!(
+                    "--seed 1 --driver {} {coop_flags} --episodes {}",
+                    p("driving-2", "driving.safetensors"),
+                    n(10_000, 4)
+                ),
+                shrink_selection,
+            ),
+            out,
+        )?,
+        stage(
+            "cooperative-shaped",
+            &["cooperative-base", "driving-2"],
+            "train_cooperative",
+            trainer(
+                format!(
+                    "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
+                     --save-every-eval --episodes {}",
+                    p("cooperative-base", "cooperative.safetensors"),
+                    p("driving-2", "driving.safetensors"),
+                    n(4000, 4)
+                ),
+                shrink_selection,
+            ),
+            out,
+        )?,
+    ];
+    stages.push(stage(
+        "cooperative-shaped-soup",
+        &["cooperative-shaped"],
+        "average_networks",
+        [
+            vec![
+                "--out".into(),
+                p("cooperative-shaped-soup", "cooperative.safetensors"),
+            ],
+            soup("cooperative-shaped", aa_first, n(4000, 4), aa_step),
+        ]
+        .concat(),
+        out,
+    )?);
+    stages.push(stage(
+        "cooperative-ft1",
+        &["cooperative-shaped", "driving"],
+        "train_cooperative",
+        trainer(
+            format!(
+                "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
+                 --save-every-eval --episodes {}",
+                p(
+                    "cooperative-shaped",
+                    &format!("cooperative-ep{}.safetensors", n(2800, 4))
+                ),
+                p("driving", "driving.safetensors"),
+                n(3000, 4)
+            ),
+            shrink_selection,
+        ),
+        out,
+    )?);
+    stages.push(stage(
+        "cooperative-ft2",
+        &["cooperative-shaped-soup", "driving"],
+        "train_cooperative",
+        trainer(
+            format!(
+                "--seed 2 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
+                 --save-every-eval --episodes {}",
+                p("cooperative-shaped-soup", "cooperative.safetensors"),
+                p("driving", "driving.safetensors"),
+                n(3000, 4)
+            ),
+            shrink_selection,
+        ),
+        out,
+    )?);
+    stages.push(stage(
+        "cooperative",
+        &["cooperative-shaped", "cooperative-ft1", "cooperative-ft2"],
+        "average_networks",
+        [
+            vec![
+                "--out".into(),
+                p("cooperative", "cooperative.safetensors"),
+                "--lineage".into(),
+                [
+                    p("cooperative-base", "run.json"),
+                    p("cooperative-shaped-soup", "cooperative.json"),
+                    p("driving", "driving.json"),
+                ]
+                .join(","),
+            ],
+            soup("cooperative-shaped", aa_first, n(4000, 4), aa_step),
+            soup("cooperative-ft1", ae_first, n(3000, 4), ae_step),
+            soup("cooperative-ft2", ae_first, n(3000, 4), ae_step),
+        ]
+        .concat(),
+        out,
+    )?);
+    Ok(stages)
+}
+
+/// What `<out>/<stage>/stage.json` records once a stage has finished.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StageReport {
+    /// The stage.
+    pub name: String,
+    /// Its command line.
+    pub command: String,
+    /// Its seed (trainers).
+    pub seed: Option<u64>,
+    /// Wall seconds (all invocations of a resumed stage).
+    pub wall_s: f64,
+    /// Episodes run (trainers).
+    pub episodes: Option<u64>,
+    /// The network it produced.
+    pub result: PathBuf,
+    /// How that network was chosen, from the trainer's `run.json` (`selected`,
+    /// `best_eval_episode`, …), or the averaging summary.
+    pub selected: serde_json::Value,
+}
+
+const STAGE_FILE: &str = "stage.json";
+
+fn selected_of(run_json: &Path) -> serde_json::Value {
+    let Ok(text) = fs::read_to_string(run_json) else {
+        return serde_json::Value::Null;
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return serde_json::Value::Null;
+    };
+    let keys = [
+        "selected",
+        "best_eval_episode",
+        "best_eval_success",
+        "best_eval_settling_time",
+        "early_stop_episode",
+    ];
+    serde_json::Value::Object(
+        keys.iter()
+            .filter_map(|k| Some((k.to_string(), v.get(*k)?.clone())))
+            .collect(),
+    )
+}
+
+fn run_stage(
+    stage: &Stage,
+    out: &Path,
+    resume: bool,
+    stop: &StopSignal,
+) -> anyhow::Result<Option<StageReport>> {
+    let dir = out.join(&stage.name);
+    let resumable = resume && Checkpoints::of(&dir).latest()?.is_some();
+    let started = Instant::now();
+    let report = |seed, wall_s, episodes, result: PathBuf, selected| StageReport {
+        name: stage.name.clone(),
+        command: stage.command.clone(),
+        seed,
+        wall_s,
+        episodes,
+        result,
+        selected,
+    };
+    let r = match &stage.task {
+        Task::Driving(args) => {
+            let run = if resumable {
+                resume_driving(&dir, None, args.torch_threads, stop)?
+            } else {
+                let mut a = args.clone();
+                a.force = resume; // a stage killed before its first checkpoint starts again
+                train_driving(&a, stop)?
+            };
+            let finished = run.early_stop_episode.is_some() || run.episodes >= args.episodes;
+            finished.then(|| {
+                report(
+                    Some(args.seed),
+                    run.wall_s,
+                    Some(run.episodes),
+                    dir.join("driving.safetensors"),
+                    selected_of(&dir.join("run.json")),
+                )
+            })
+        }
+        Task::Selection(args) => {
+            let run = if resumable {
+                resume_selection(&dir, None, args.torch_threads, stop)?
+            } else {
+                let mut a = args.clone();
+                a.force = resume;
+                train_selection_until(&a, load_driver(&a)?, stop)?
+            };
+            (run.episodes >= args.episodes).then(|| {
+                report(
+                    Some(args.seed),
+                    run.wall_s,
+                    Some(run.episodes),
+                    dir.join(format!("{}.safetensors", args.name)),
+                    selected_of(&dir.join("run.json")),
+                )
+            })
+        }
+        Task::Average(args) => {
+            let summary = average_networks(args)?;
+            Some(report(
+                None,
+                started.elapsed().as_secs_f64(),
+                None,
+                args.out.clone(),
+                serde_json::Value::String(summary),
+            ))
+        }
+    };
+    if let Some(r) = &r {
+        write_atomic(&dir.join(STAGE_FILE), &serde_json::to_vec_pretty(r)?)?;
+    }
+    Ok(r)
+}
+
+/// Runs `stages` into `out`, up to `jobs` at once where their dependencies allow; with
+/// `resume`, finished stages are skipped and interrupted trainers resumed. Returns the
+/// stages' reports in recipe order, or `None` for stages that did not finish (stopped by
+/// `stop`).
+pub fn run(
+    stages: &[Stage],
+    out: &Path,
+    jobs: usize,
+    resume: bool,
+    stop: &StopSignal,
+) -> anyhow::Result<Vec<Option<StageReport>>> {
+    let jobs = jobs.max(1);
+    let names: HashSet<&str> = stages.iter().map(|s| s.name.as_str()).collect();
+    for s in stages {
+        if let Some(n) = s.needs.iter().find(|n| !names.contains(n.as_str())) {
+            anyhow::bail!("stage {} needs unknown stage {n}", s.name);
+        }
+    }
+    let mut reports: BTreeMap<String, StageReport> = BTreeMap::new();
+    if resume {
+        for s in stages {
+            let f = out.join(&s.name).join(STAGE_FILE);
+            if f.exists() {
+                let r: StageReport = serde_json::from_slice(&fs::read(&f)?)
+                    .with_context(|| format!("parsing {}", f.display()))?;
+                eprintln!("train_all: {} finished before, skipped", s.name);
+                reports.insert(s.name.clone(), r);
+            }
+        }
+    }
+    let mut running: HashSet<String> = HashSet::new();
+    let mut failed: Option<anyhow::Error> = None;
+    let mut stopped = false;
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let (tx, rx) = std::sync::mpsc::channel::<(String, anyhow::Result<Option<StageReport>>)>();
+        loop {
+            if failed.is_none() && !stopped && !stop.raised() {
+                for s in stages {
+                    if running.len() >= jobs {
+                        break;
+                    }
+                    let ready = !reports.contains_key(&s.name)
+                        && !running.contains(&s.name)
+                        && s.needs.iter().all(|n| reports.contains_key(n));
+                    if ready {
+                        eprintln!("train_all: starting {}: {}", s.name, s.command);
+                        running.insert(s.name.clone());
+                        let tx = tx.clone();
+                        scope.spawn(move || {
+                            let r = run_stage(s, out, resume, stop);
+                            let _ = tx.send((s.name.clone(), r));
+                        });
+                    }
+                }
+            }
+            if running.is_empty() {
+                break;
+            }
+            let (name, r) = rx.recv()?;
+            running.remove(&name);
+            match r {
+                Ok(Some(rep)) => {
+                    eprintln!(
+                        "train_all: {} finished in {:.0} s -> {}",
+                        name,
+                        rep.wall_s,
+                        rep.result.display()
+                    );
+                    reports.insert(name, rep);
+                }
+                Ok(None) => {
+                    eprintln!("train_all: {name} stopped before its end (resume to continue)");
+                    stopped = true;
+                }
+                Err(e) => {
+                    eprintln!("train_all: {name} failed: {e:#}");
+                    failed.get_or_insert(e.context(format!("stage {name}")));
+                }
+            }
+        }
+        Ok(())
+    })?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    Ok(stages
+        .iter()
+        .map(|s| reports.get(&s.name).cloned())
+        .collect())
+}
