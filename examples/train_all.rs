@@ -14,6 +14,11 @@
 //! `--table-seeds`, `--table-episodes` each) and `<out>/report.json` lists every stage's
 //! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
 //! stage for a few short episodes (CI: it checks the plumbing, not the networks).
+//!
+//! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
+//! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
+//! RMSprop, MSE, target copies every 1000 gradient steps, linear ε per gradient step, no
+//! cooperation shaping, no averaging, the last network of each run.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -44,6 +49,11 @@ struct Args {
     /// Stages run at once where the recipe allows (one core each).
     #[arg(long, default_value_t = 2)]
     jobs: usize,
+    /// The recipe: shipped (the shipped networks', REPRODUCTION §3) or paper (the paper's
+    /// method as written plus the authors' agent conventions where it is silent; no
+    /// cooperation shaping, no averaging).
+    #[arg(long, default_value = "shipped")]
+    recipe: String,
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -87,7 +97,11 @@ fn run() -> Result<()> {
     let size = if args.quick { Size::Quick } else { Size::Full };
 
     // 1. The recipe, stage by stage.
-    let stages = recipe::shipped(&args.out, size, &[])?;
+    let stages = match args.recipe.as_str() {
+        "shipped" => recipe::shipped(&args.out, size, &[])?,
+        "paper" => recipe::paper(&args.out, size, &[])?,
+        other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
+    };
     let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
     if reports.iter().any(Option::is_none) {
         println!(

@@ -91,9 +91,14 @@ pub struct DrivingArgs {
     /// Synchronise the target network every C episodes (or steps, see --target-update-unit).
     #[arg(long, default_value_t = 1)]
     pub target_update_interval: u64,
-    /// What C counts: episodes or steps.
+    /// What C counts: episodes (our reading of the paper), steps (environment steps) or
+    /// gradient-steps (the paper authors' agent: every 1000 learning steps).
     #[arg(long, default_value = "episodes")]
     pub target_update_unit: String,
+    /// Optimiser, replay sampling, ε clock.
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub conventions: super::conventions::AgentConventions,
     /// Environment steps per gradient update.
     #[arg(long, default_value_t = 1)]
     pub train_freq: usize,
@@ -321,11 +326,16 @@ fn run_driving(
         target_update_unit: match args.target_update_unit.as_str() {
             "episodes" => TargetUpdateUnit::Manual,
             "steps" => TargetUpdateUnit::Steps,
-            other => anyhow::bail!("unknown --target-update-unit '{other}' (episodes or steps)"),
+            "gradient-steps" => TargetUpdateUnit::GradientSteps,
+            other => anyhow::bail!(
+                "unknown --target-update-unit '{other}' (episodes, steps or gradient-steps)"
+            ),
         },
         target_update_interval: args.target_update_interval.max(1) as usize,
         ..DqnConfig::default()
     };
+    let mut config = config;
+    args.conventions.apply(&mut config)?;
     let half_widths = args
         .ic_half_widths
         .clone()

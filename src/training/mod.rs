@@ -21,6 +21,7 @@ use crate::provenance::Provenance;
 use crate::resume::{Checkpoints, Resumed, StopSignal};
 
 pub mod average;
+pub mod conventions;
 pub mod driving;
 pub mod recipe;
 
@@ -96,9 +97,15 @@ pub struct SelectionArgs {
     /// Initial exploration rate ε.
     #[arg(long, default_value_t = 0.05)]
     pub exploration_initial: f64,
-    /// ε decay per decision: ε_k = max(final, initial·(1 − decay)^k).
+    /// ε decay per tick (a decision, or a gradient step with `--exploration-clock
+    /// gradient-steps`): exponential ε_k = max(final, initial·(1 − decay)^k), or linear
+    /// ε_k = max(final, initial − decay·k) (see --exploration-schedule).
     #[arg(long, default_value_t = 1e-5)]
     pub exploration_decay: f64,
+    /// Form of the ε decay: exponential (our reading of the paper's "decay 1e-5") or linear
+    /// (the paper authors' agent).
+    #[arg(long, default_value = "exponential")]
+    pub exploration_schedule: String,
     /// Floor of ε.
     #[arg(long, default_value_t = 0.01)]
     pub exploration_final: f64,
@@ -115,9 +122,18 @@ pub struct SelectionArgs {
     /// Gradient steps per training round.
     #[arg(long, default_value_t = 1)]
     pub gradient_steps: usize,
-    /// Synchronise the target network every C episodes.
+    /// Synchronise the target network every C episodes (or gradient steps, see
+    /// --target-update-unit).
     #[arg(long, default_value_t = 10)]
     pub target_update_interval: u64,
+    /// What C counts: episodes (our reading of the paper) or gradient-steps (the paper
+    /// authors' agent: every 1000 learning steps).
+    #[arg(long, default_value = "episodes")]
+    pub target_update_unit: String,
+    /// Optimiser, replay sampling, ε clock.
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub conventions: conventions::AgentConventions,
     /// Loss: mse or huber.
     #[arg(long, default_value = "mse")]
     pub loss: String,
@@ -546,10 +562,20 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         gamma: args.gamma,
         train_freq: args.train_freq,
         gradient_steps: args.gradient_steps,
-        exploration: Exploration::Exponential {
-            initial: args.exploration_initial,
-            final_eps: args.exploration_final,
-            decay: args.exploration_decay,
+        exploration: match args.exploration_schedule.as_str() {
+            "exponential" => Exploration::Exponential {
+                initial: args.exploration_initial,
+                final_eps: args.exploration_final,
+                decay: args.exploration_decay,
+            },
+            "linear" => Exploration::linear_by(
+                args.exploration_initial,
+                args.exploration_final,
+                args.exploration_decay,
+            )?,
+            other => {
+                anyhow::bail!("unknown --exploration-schedule '{other}' (exponential or linear)")
+            }
         },
         hidden_sizes: args.hidden.clone(),
         loss: match args.loss.as_str() {
@@ -560,10 +586,18 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         max_grad_norm: None,
         double_dqn: args.double_dqn,
         seed: args.seed,
-        target_update_unit: TargetUpdateUnit::Manual,
+        target_update_unit: match args.target_update_unit.as_str() {
+            "episodes" => TargetUpdateUnit::Manual,
+            "gradient-steps" => TargetUpdateUnit::GradientSteps,
+            other => {
+                anyhow::bail!("unknown --target-update-unit '{other}' (episodes or gradient-steps)")
+            }
+        },
         target_update_interval: args.target_update_interval.max(1) as usize,
         ..DqnConfig::default()
     };
+    let mut config = config;
+    args.conventions.apply(&mut config)?;
     let scale = args.obs_scale;
     if !scale.is_finite() || scale <= 0.0 {
         anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");
@@ -736,7 +770,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                 break s.info;
             }
         };
-        if (ep + 1) % args.target_update_interval.max(1) == 0 {
+        if config.target_update_unit == TargetUpdateUnit::Manual
+            && (ep + 1) % args.target_update_interval.max(1) == 0
+        {
             agent.update_target()?;
         }
         state.successes += last.settling_time.is_some() as u64;

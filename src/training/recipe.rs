@@ -1,8 +1,8 @@
-//! `train_all`: the shipped networks' whole recipe, from random initialisation, as one call.
+//! `train_all`: a whole training recipe, from random initialisation, as one call.
 //!
-//! [`shipped`] is the recipe: a plain list of stages, each a trainer's (or the averager's)
-//! command line exactly as docs/REPRODUCTION.md §3 gives it, with the paths between stages
-//! filled in. [`run`] runs the stages in dependency order, two at a time where they are
+//! [`shipped`] is the recipe of the shipped networks, [`paper`] the paper's own. Each is a
+//! plain list of stages, each a trainer's (or the averager's) command line (for [`shipped`]
+//! exactly as docs/REPRODUCTION.md §3 gives it), with the paths between stages filled in. [`run`] runs the stages in dependency order, two at a time where they are
 //! independent (`jobs`), each into `<out>/<stage>/`, and writes `<out>/report.json` (each
 //! stage's command, seed, wall time and selected checkpoint) and the validation Table of the
 //! three networks it made. `resume` skips finished stages (`<out>/<stage>/stage.json`) and
@@ -28,9 +28,9 @@ use crate::resume::{Checkpoints, StopSignal};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub enum Task {
     /// `train_driving` with these arguments.
-    Driving(DrivingArgs),
+    Driving(Box<DrivingArgs>),
     /// `train_selection` / `train_cooperative` with these arguments.
-    Selection(SelectionArgs),
+    Selection(Box<SelectionArgs>),
     /// `average_networks` with these arguments.
     Average(AverageArgs),
 }
@@ -70,7 +70,7 @@ fn stage(
     let task = match program {
         "train_driving" => {
             argv.extend(["--out".into(), dir.display().to_string()]);
-            Task::Driving(DrivingArgs::try_parse_from(&argv)?)
+            Task::Driving(Box::new(DrivingArgs::try_parse_from(&argv)?))
         }
         "train_selection" | "train_cooperative" => {
             if program == "train_cooperative" {
@@ -80,7 +80,7 @@ fn stage(
                 );
             }
             argv.extend(["--out".into(), dir.display().to_string()]);
-            Task::Selection(SelectionArgs::try_parse_from(&argv)?)
+            Task::Selection(Box::new(SelectionArgs::try_parse_from(&argv)?))
         }
         "average_networks" => Task::Average(AverageArgs::try_parse_from(&argv)?),
         other => anyhow::bail!("unknown program {other}"),
@@ -310,6 +310,78 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
     Ok(stages)
 }
 
+/// The paper's recipe: its method as written (the Table's hyperparameters, the paper's rewards,
+/// no cooperation shaping, no averaging, no double DQN, the last network of each run rather
+/// than the best evaluated one: `--eval-every 0`) plus, where the paper is silent, the
+/// authors' agent conventions (`../shared/reference/authors-policies/README.md`): RMSprop, MSE,
+/// a hard target copy every 1000 gradient steps, ε falling linearly per gradient step (by the
+/// paper's "decay 1e-5", to 0.01), minibatches without replacement. Three stages: the driving
+/// network (the paper's early stop), then the 1h5t selection and the 2h5t cooperative networks
+/// with it as driver, side by side.
+///
+/// Two readings had to be chosen: the paper's C (1 and 10) has no unit and the authors' code
+/// copies every 1000 learning steps, so C = 1000 gradient steps is used (the issue's reading);
+/// the paper gives the ε decay as "1e-5" without its form and the authors' code decays
+/// linearly (by 5e-7), so the paper's number is used in the authors' form.
+pub fn paper(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Stage>> {
+    let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
+    let quick = size == Size::Quick;
+    let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
+    let authors = "--optimizer rmsprop --loss mse --replay-sampling without-replacement \
+                   --target-update-unit gradient-steps --target-update-interval 1000";
+    let trainer = |f: String, shrink: &str| -> Vec<String> {
+        let mut v = flags(&(f + shrink));
+        v.extend(extra.iter().cloned());
+        v
+    };
+    let shrink_driving = if quick {
+        " --horizon 300 --learning-starts 100"
+    } else {
+        ""
+    };
+    let shrink_selection = if quick {
+        " --horizon 600 --nw 20 --learning-starts 20"
+    } else {
+        ""
+    };
+    let selection = |herders: u64, episodes: u64| {
+        format!(
+            "--seed 0 --herders {herders} --driver {} {authors} --exploration-schedule linear \
+             --exploration-clock gradient-steps --eval-every 0 --episodes {episodes}",
+            p("driving", "driving.safetensors"),
+        )
+    };
+    Ok(vec![
+        stage(
+            "driving",
+            &[],
+            "train_driving",
+            trainer(
+                format!(
+                    "--seed 0 {authors} --eval-every 0 --episodes {}",
+                    n(2000, 4)
+                ),
+                shrink_driving,
+            ),
+            out,
+        )?,
+        stage(
+            "selection",
+            &["driving"],
+            "train_selection",
+            trainer(selection(1, n(20_000, 4)), shrink_selection),
+            out,
+        )?,
+        stage(
+            "cooperative",
+            &["driving"],
+            "train_cooperative",
+            trainer(selection(2, n(10_000, 4)), shrink_selection),
+            out,
+        )?,
+    ])
+}
+
 /// What `<out>/<stage>/stage.json` records once a stage has finished.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StageReport {
@@ -376,7 +448,7 @@ fn run_stage(
             let run = if resumable {
                 resume_driving(&dir, None, args.torch_threads, stop)?
             } else {
-                let mut a = args.clone();
+                let mut a = (**args).clone();
                 a.force = resume; // a stage killed before its first checkpoint starts again
                 train_driving(&a, stop)?
             };
@@ -395,7 +467,7 @@ fn run_stage(
             let run = if resumable {
                 resume_selection(&dir, None, args.torch_threads, stop)?
             } else {
-                let mut a = args.clone();
+                let mut a = (**args).clone();
                 a.force = resume;
                 train_selection_until(&a, load_driver(&a)?, stop)?
             };

@@ -6,7 +6,7 @@ use tch::{Device, Kind, Reduction, Tensor};
 
 use crate::network::{FlatOptimizer, QNet};
 use crate::replay::{Batch, ReplayBuffer, Transition};
-use crate::{DqnConfig, DqnError, LossKind, TargetUpdateUnit};
+use crate::{DqnConfig, DqnError, ExplorationClock, LossKind, ReplaySampling, TargetUpdateUnit};
 
 /// RNG streams derived from [`DqnConfig::seed`].
 pub(crate) const STREAM_EXPLORE: u64 = 0;
@@ -361,7 +361,7 @@ impl DqnAgent {
     /// Stores a transition and advances the schedule by one step:
     ///
     /// 1. push into the buffer (errors leave the agent unchanged);
-    /// 2. `num_steps += 1` and one ε tick;
+    /// 2. `num_steps += 1`, and one ε tick with [`ExplorationClock::Observations`];
     /// 3. if the buffer holds `≥ max(learning_starts, batch_size)` transitions and
     ///    `num_steps % train_freq == 0`: `gradient_steps` calls of [`train_step`](Self::train_step);
     /// 4. if `target_update_unit == Steps` and `num_steps % target_update_interval == 0`:
@@ -369,7 +369,9 @@ impl DqnAgent {
     pub fn observe(&mut self, t: Transition) -> Result<(), DqnError> {
         self.push(t)?;
         self.num_steps += 1;
-        self.advance_exploration();
+        if self.config.exploration_clock == ExplorationClock::Observations {
+            self.advance_exploration();
+        }
         let c = &self.config;
         if self.ready() && self.num_steps.is_multiple_of(c.train_freq as u64) {
             for _ in 0..self.config.gradient_steps {
@@ -392,7 +394,9 @@ impl DqnAgent {
 
     /// One gradient step on a uniformly sampled minibatch, if the buffer holds at least
     /// `max(learning_starts, batch_size)` transitions; returns the loss (`None` when not
-    /// ready).
+    /// ready). With [`ExplorationClock::GradientSteps`] it ticks ε, and with
+    /// [`TargetUpdateUnit::GradientSteps`] it updates the target every
+    /// `target_update_interval` gradient steps.
     ///
     /// Target: `r + γ (1 − terminated) max_a Q⁻(s', a)`, or with Double DQN
     /// `r + γ (1 − terminated) Q⁻(s', argmax_a Q(s', a))`. Truncated transitions bootstrap.
@@ -401,11 +405,18 @@ impl DqnAgent {
             return Ok(None);
         }
         let _g = DenormalGuard::new(self.config.flush_denormals);
-        self.buffer.sample_into(
-            self.config.batch_size,
-            &mut self.replay_rng,
-            &mut self.batch,
-        )?;
+        match self.config.replay_sampling {
+            ReplaySampling::WithReplacement => self.buffer.sample_into(
+                self.config.batch_size,
+                &mut self.replay_rng,
+                &mut self.batch,
+            )?,
+            ReplaySampling::WithoutReplacement => self.buffer.sample_distinct_into(
+                self.config.batch_size,
+                &mut self.replay_rng,
+                &mut self.batch,
+            )?,
+        }
         let gamma = self.config.gamma as f32;
         self.discount.clear();
         self.discount
@@ -462,6 +473,16 @@ impl DqnAgent {
         let loss_v = loss.f_double_value(&[])? as f32;
         self.num_updates += 1;
         self.last_loss = Some(loss_v);
+        if self.config.exploration_clock == ExplorationClock::GradientSteps {
+            self.advance_exploration();
+        }
+        if self.config.target_update_unit == TargetUpdateUnit::GradientSteps
+            && self
+                .num_updates
+                .is_multiple_of(self.config.target_update_interval as u64)
+        {
+            self.update_target()?;
+        }
         Ok(Some(loss_v))
     }
 

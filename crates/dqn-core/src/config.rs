@@ -52,6 +52,46 @@ pub enum Exploration {
 }
 
 impl Exploration {
+    /// The linear schedule that falls by `per_tick` per tick from `initial` to the floor
+    /// `final_eps` (the paper authors' agent: 5e-7 per learning step to 0.01).
+    ///
+    /// ```
+    /// use dqn_core::Exploration;
+    /// let e = Exploration::linear_by(0.05, 0.01, 1e-5).unwrap();
+    /// assert!((e.epsilon_at(1000) - 0.04).abs() < 1e-12);
+    /// assert_eq!(e.epsilon_at(10_000), 0.01);
+    /// assert!(Exploration::linear_by(0.05, 0.01, 0.0).is_err());
+    /// ```
+    pub fn linear_by(initial: f64, final_eps: f64, per_tick: f64) -> Result<Self, DqnError> {
+        if !(per_tick.is_finite() && per_tick > 0.0) {
+            return Err(DqnError::config(
+                "exploration",
+                format!("the linear decay per tick must be finite and > 0, got {per_tick}"),
+            ));
+        }
+        let span = initial - final_eps;
+        if !(span.is_finite() && span >= 0.0) {
+            return Err(DqnError::config(
+                "exploration",
+                format!("initial ε {initial} must be finite and ≥ the floor {final_eps}"),
+            ));
+        }
+        let ticks = (span / per_tick).ceil();
+        if ticks > u64::MAX as f64 {
+            return Err(DqnError::config(
+                "exploration",
+                format!("a ramp of {ticks} ticks is too long"),
+            ));
+        }
+        let e = Exploration::Linear {
+            initial,
+            final_eps,
+            decay_steps: ticks as u64,
+        };
+        e.validate()?;
+        Ok(e)
+    }
+
     /// The exploration rate after `k` ticks.
     pub fn epsilon_at(&self, k: u64) -> f64 {
         match *self {
@@ -208,6 +248,35 @@ pub enum TargetUpdateUnit {
     /// [`update_target`](crate::DqnAgent::update_target) itself, e.g. every C episodes.
     /// `target_update_interval` is then ignored.
     Manual,
+    /// Every `target_update_interval` *gradient* steps, counted by
+    /// [`num_updates`](crate::DqnAgent::num_updates) (the paper authors' agent: a hard copy
+    /// every 1000 learning steps; the networks start equal, which is their copy at step 0).
+    GradientSteps,
+}
+
+/// What advances the ε schedule by one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExplorationClock {
+    /// Every observed transition ([`DqnAgent::observe`](crate::DqnAgent::observe);
+    /// Stable-Baselines3's convention).
+    #[default]
+    Observations,
+    /// Every gradient step ([`DqnAgent::train_step`](crate::DqnAgent::train_step) that
+    /// trained): the paper authors' agent, whose ε falls per learning step.
+    GradientSteps,
+}
+
+/// How a minibatch is drawn from the replay buffer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReplaySampling {
+    /// Uniformly with replacement (Stable-Baselines3).
+    #[default]
+    WithReplacement,
+    /// Uniformly without replacement: `batch_size` distinct transitions (the paper authors'
+    /// agent, `random.sample`).
+    WithoutReplacement,
 }
 
 /// All DQN hyperparameters, serialisable, with Stable-Baselines3 names where SB3 has the field.
@@ -267,8 +336,12 @@ pub struct DqnConfig {
     pub seed: u64,
     /// Device for the networks.
     pub device: DeviceChoice,
-    /// Automatic (`Steps`) or caller-driven (`Manual`) target updates.
+    /// Automatic (`Steps`, `GradientSteps`) or caller-driven (`Manual`) target updates.
     pub target_update_unit: TargetUpdateUnit,
+    /// What ticks the ε schedule (default: every observed transition).
+    pub exploration_clock: ExplorationClock,
+    /// Minibatches with or without replacement (default: with).
+    pub replay_sampling: ReplaySampling,
     /// Set the x86 FTZ/DAZ flags (flush denormals to zero) on the calling thread for the
     /// duration of each gradient step and forward pass, restoring them afterwards. No effect on
     /// other architectures or on CUDA kernels. Default `false`.
@@ -301,6 +374,8 @@ impl Default for DqnConfig {
             seed: 0,
             device: DeviceChoice::Cpu,
             target_update_unit: TargetUpdateUnit::Steps,
+            exploration_clock: ExplorationClock::Observations,
+            replay_sampling: ReplaySampling::WithReplacement,
             flush_denormals: false,
         }
     }
@@ -408,7 +483,7 @@ impl DqnConfig {
         if self.gradient_steps == 0 {
             return Err(DqnError::config("gradient_steps", "must be at least 1"));
         }
-        if self.target_update_unit == TargetUpdateUnit::Steps && self.target_update_interval == 0 {
+        if self.target_update_unit != TargetUpdateUnit::Manual && self.target_update_interval == 0 {
             return Err(DqnError::config(
                 "target_update_interval",
                 "must be at least 1 (or use target_update_unit = manual)",

@@ -54,7 +54,8 @@ mod replay;
 pub use agent::DqnAgent;
 pub use checkpoint::{CHECKPOINT_FORMAT, CheckpointMeta, checkpoint_paths, replay_path};
 pub use config::{
-    ActivationKind, DeviceChoice, DqnConfig, Exploration, LossKind, OptimizerKind, TargetUpdateUnit,
+    ActivationKind, DeviceChoice, DqnConfig, Exploration, ExplorationClock, LossKind,
+    OptimizerKind, ReplaySampling, TargetUpdateUnit,
 };
 pub use error::DqnError;
 pub use plain_mlp;

@@ -263,8 +263,36 @@ impl ReplayBuffer {
                 len: n,
             });
         }
+        self.gather_into((0..batch_size).map(|_| rng.random_range(0..n)), out);
+        Ok(())
+    }
+}
+
+impl ReplayBuffer {
+    /// Like [`sample_into`](Self::sample_into) but **without replacement**: `batch_size`
+    /// distinct slots, uniformly (Python's `random.sample`, as the paper authors' agent
+    /// draws). Fails with [`DqnError::NotEnoughSamples`] when fewer than `batch_size`
+    /// transitions are stored or `batch_size` is 0.
+    pub fn sample_distinct_into(
+        &self,
+        batch_size: usize,
+        rng: &mut ChaCha8Rng,
+        out: &mut Batch,
+    ) -> Result<(), DqnError> {
+        let n = self.len();
+        if batch_size == 0 || n < batch_size {
+            return Err(DqnError::NotEnoughSamples {
+                requested: batch_size,
+                len: n,
+            });
+        }
+        let picks = rand::seq::index::sample(rng, n, batch_size);
+        self.gather_into(picks.iter(), out);
+        Ok(())
+    }
+
+    fn gather_into(&self, slots: impl Iterator<Item = usize>, out: &mut Batch) {
         let d = self.obs_dim;
-        out.batch_size = batch_size;
         out.obs_dim = d;
         out.indices.clear();
         out.obs.clear();
@@ -273,8 +301,7 @@ impl ReplayBuffer {
         out.next_obs.clear();
         out.terminated.clear();
         out.truncated.clear();
-        for _ in 0..batch_size {
-            let i = rng.random_range(0..n);
+        for i in slots {
             out.indices.push(i);
             out.obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
             out.next_obs
@@ -285,7 +312,7 @@ impl ReplayBuffer {
                 .push(if self.terminated[i] { 1.0 } else { 0.0 });
             out.truncated.push(self.truncated[i]);
         }
-        Ok(())
+        out.batch_size = out.indices.len();
     }
 }
 

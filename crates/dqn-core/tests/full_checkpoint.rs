@@ -167,3 +167,61 @@ proptest! {
         }
     }
 }
+
+/// The authors' conventions: target copies every N gradient steps, ε ticking per gradient
+/// step, minibatches of distinct transitions.
+#[test]
+fn gradient_step_clocks_and_distinct_minibatches() {
+    use dqn_core::{ExplorationClock, ReplaySampling, TargetUpdateUnit};
+    let cfg = DqnConfig {
+        target_update_unit: TargetUpdateUnit::GradientSteps,
+        target_update_interval: 10,
+        exploration_clock: ExplorationClock::GradientSteps,
+        replay_sampling: ReplaySampling::WithoutReplacement,
+        train_freq: 1,
+        ..config()
+    };
+    let mut agent = DqnAgent::new(3, 4, cfg.clone()).unwrap();
+    run_steps(&mut agent, 0..100);
+    // Learning starts once 8 transitions are stored: 93 gradient steps in 100 observations.
+    assert_eq!(agent.num_updates(), 93);
+    assert_eq!(agent.exploration_ticks(), 93);
+    assert_eq!(agent.num_target_updates(), 9);
+    // Resuming works with these clocks too.
+    let dir = tmp_dir("clocks");
+    let mut straight = DqnAgent::new(3, 4, cfg.clone()).unwrap();
+    run_steps(&mut straight, 0..160);
+    agent.save_full(dir.join("a")).unwrap();
+    let mut resumed = DqnAgent::load_full(dir.join("a")).unwrap();
+    run_steps(&mut resumed, 100..160);
+    assert_eq!(
+        resumed.online_parameters().unwrap(),
+        straight.online_parameters().unwrap()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    // Distinct slots in every minibatch; too few transitions is an error, not a panic.
+    let mut buf = ReplayBuffer::new(40, 1).unwrap();
+    for i in 0..25 {
+        buf.push(Transition {
+            obs: vec![i as f32],
+            action: 0,
+            reward: 0.0,
+            next_obs: vec![0.0],
+            terminated: false,
+            truncated: false,
+        })
+        .unwrap();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut b = dqn_core::Batch::default();
+    for _ in 0..50 {
+        buf.sample_distinct_into(25, &mut rng, &mut b).unwrap();
+        let mut idx = b.indices.clone();
+        idx.sort_unstable();
+        assert_eq!(idx, (0..25).collect::<Vec<_>>());
+    }
+    assert!(matches!(
+        buf.sample_distinct_into(26, &mut rng, &mut b),
+        Err(DqnError::NotEnoughSamples { .. })
+    ));
+}
