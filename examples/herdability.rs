@@ -70,6 +70,10 @@ struct Args {
     /// Episodes per unit of work (sharding and restart granularity).
     #[arg(long, default_value_t = 10)]
     chunk: u64,
+    /// Simulator engine: exact (the reference bits, default) or fast (the vectorised kernel;
+    /// the same statistics within sampling noise, docs/PERFORMANCE.md).
+    #[arg(long, default_value = "exact")]
+    engine: String,
     /// The CI grid: n ∈ {1, 2, 4}, m ∈ {2, 5, 10}, 4 episodes, N_h 4000.
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -228,6 +232,11 @@ fn grid(args: &Args) -> Result<GridConfig> {
         horizon: args.horizon,
         sensing: Sensing::parse(&args.sensing)?,
         chunk: args.chunk,
+        engine: match args.engine.as_str() {
+            "exact" => shepherd_rl::sim::Engine::Exact,
+            "fast" => shepherd_rl::sim::Engine::Fast,
+            other => bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
+        },
     };
     if args.quick {
         g.herders = vec![1, 2, 4];

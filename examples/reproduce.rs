@@ -61,6 +61,10 @@ struct Args {
     /// Output directory.
     #[arg(long, default_value = "out/reproduce")]
     out: PathBuf,
+    /// Simulator engine: exact (the reference bits, default) or fast (the vectorised kernel;
+    /// the same statistics within sampling noise, docs/PERFORMANCE.md).
+    #[arg(long, default_value = "exact")]
+    engine: String,
 }
 
 #[derive(Serialize, Clone)]
@@ -89,6 +93,11 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
+    let engine = match args.engine.as_str() {
+        "exact" => shepherd_rl::sim::Engine::Exact,
+        "fast" => shepherd_rl::sim::Engine::Fast,
+        other => anyhow::bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
+    };
     let episodes = if args.quick { 100 } else { args.episodes };
     fs::create_dir_all(&args.out)?;
     let driving = pretrained::driving_network();
@@ -366,6 +375,7 @@ fn run() -> Result<()> {
                     episodes
                 };
                 let v = ValidationConfig {
+                    engine,
                     episodes,
                     seed: args.seed,
                     robust: spec.robust.then_some(0.1),
@@ -387,6 +397,7 @@ fn run() -> Result<()> {
                     let i = s.records.iter().position(|r| r.success).unwrap_or(0) as u64;
                     let (mut selector, driver) = make(i);
                     let mut env = ShepherdingEnv::new(cfg, driver)?;
+                    env.set_engine(engine);
                     env.capture_trajectory(Some(20));
                     env.reset_with(episode_rng(args.seed, i), None)?;
                     let rec = env.run_episode(&mut selector, i)?;
@@ -429,6 +440,12 @@ fn run() -> Result<()> {
         "Validation, {episodes} episodes per row (10h100t rows: {large_episodes}), seed {}, n_w = 1, radius-uniform disc of radius L/2 (10h100t: radius 60, N_h 20,000, unbounded plane).\n\n| row | paper | ours | episodes | wall s |\n|---|---|---|---:|---:|\n",
         args.seed
     );
+    if engine == shepherd_rl::sim::Engine::Fast {
+        md.insert_str(
+            0,
+            "Simulator engine: fast (`--engine fast`; not the reference bits).\n\n",
+        );
+    }
     for r in &rows {
         md += &format!(
             "| {} | {} | {} | {} | {} |\n",

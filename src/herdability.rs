@@ -133,6 +133,10 @@ pub struct GridConfig {
     pub sensing: Sensing,
     /// Episodes per unit of work (the granularity of sharding and of restarts).
     pub chunk: u64,
+    /// Simulator engine (default: exact, the reference bits; fast: the vectorised kernel,
+    /// the same statistics within sampling noise, not the same bits).
+    #[serde(default)]
+    pub engine: crate::sim::Engine,
 }
 
 impl Default for GridConfig {
@@ -154,6 +158,7 @@ impl Default for GridConfig {
             horizon: 20_000,
             sensing: Sensing::Nearest,
             chunk: 10,
+            engine: crate::sim::Engine::Exact,
         }
     }
 }
@@ -588,7 +593,7 @@ impl Policy {
     }
 }
 
-fn unit_file(dir: &Path, key: &CellKey, unit: &Unit) -> PathBuf {
+fn unit_file(dir: &Path, key: &CellKey, unit: &Unit, engine: crate::sim::Engine) -> PathBuf {
     let policy: String = key
         .policy
         .chars()
@@ -600,8 +605,13 @@ fn unit_file(dir: &Path, key: &CellKey, unit: &Unit) -> PathBuf {
             }
         })
         .collect();
+    // Exact units keep the names they had before engines existed.
+    let engine = match engine {
+        crate::sim::Engine::Exact => "",
+        crate::sim::Engine::Fast => "_fast",
+    };
     dir.join(format!(
-        "{policy}_n{}_m{}_e{}-{}.json",
+        "{policy}_n{}_m{}_e{}-{}{engine}.json",
         key.herders,
         key.targets,
         unit.first,
@@ -614,6 +624,9 @@ fn unit_file(dir: &Path, key: &CellKey, unit: &Unit) -> PathBuf {
 #[derive(Serialize, Deserialize)]
 struct UnitFile {
     env: EnvConfig,
+    /// Absent in units written before the fast engine existed: exact.
+    #[serde(default)]
+    engine: crate::sim::Engine,
     policy: String,
     seed: u64,
     first: u64,
@@ -658,6 +671,7 @@ pub fn run_shard(
     let vcfg = ValidationConfig {
         episodes: grid.episodes,
         seed: grid.seed,
+        engine: grid.engine,
         ..Default::default()
     };
     let run_unit = |unit: &Unit| -> Result<UnitResult, HerdabilityError> {
@@ -666,11 +680,12 @@ pub fn run_shard(
         let cfg = grid
             .cell_config(&policy, key.herders, key.targets)
             .map_err(|m| config_err("policies", m))?;
-        let path = units_dir.map(|d| unit_file(d, key, unit));
+        let path = units_dir.map(|d| unit_file(d, key, unit, grid.engine));
         if let Some(p) = &path
             && let Ok(bytes) = std::fs::read(p)
             && let Ok(f) = serde_json::from_slice::<UnitFile>(&bytes)
             && (f.env == cfg && f.policy == key.policy && f.seed == grid.seed)
+            && f.engine == grid.engine
             && (f.first, f.count) == (unit.first, unit.count)
         {
             progress(unit.count);
@@ -705,6 +720,7 @@ pub fn run_shard(
         if let Some(p) = &path {
             let file = UnitFile {
                 env: cfg,
+                engine: grid.engine,
                 policy: key.policy.clone(),
                 seed: grid.seed,
                 first: unit.first,

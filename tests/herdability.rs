@@ -155,3 +155,32 @@ fn bad_settings_name_the_field() {
     );
     assert_eq!(Shard::parse("2/4").unwrap(), Shard::new(2, 4).unwrap());
 }
+
+#[test]
+fn the_fast_engine_never_reuses_exact_units() {
+    let exact = GridConfig {
+        policies: vec!["p2p".into()],
+        ..small_grid()
+    };
+    let fast = GridConfig {
+        engine: shepherd_rl::sim::Engine::Fast,
+        ..exact.clone()
+    };
+    let dir = std::env::temp_dir().join(format!("herd-engines-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run_shard(&exact, Shard::WHOLE, Some(&dir), |_| {}).unwrap();
+    let with_units = run_shard(&fast, Shard::WHOLE, Some(&dir), |_| {}).unwrap();
+    // Each engine has its own unit files, and the fast sweep ran its own episodes.
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        2 * exact.units().unwrap().len()
+    );
+    let alone = run_shard(&fast, Shard::WHOLE, None, |_| {}).unwrap();
+    let json =
+        |c: &shepherd_rl::herdability::Charts| serde_json::to_vec(&c.without_wall_times()).unwrap();
+    assert_eq!(
+        json(&merge(&[with_units]).unwrap()),
+        json(&merge(&[alone]).unwrap())
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
