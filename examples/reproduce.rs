@@ -382,7 +382,6 @@ fn run() -> Result<()> {
                     threads: args.threads,
                     capture_every: capture.then_some(5),
                     capture_episodes: if capture && spec.fig6.is_none() { 1 } else { 0 },
-                    ..ValidationConfig::default()
                 };
                 let bar = ProgressBar::new(episodes);
                 bar.set_style(ProgressStyle::with_template(&format!(
