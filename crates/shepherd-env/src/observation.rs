@@ -88,6 +88,11 @@ pub enum Sensing {
     /// as to its nearest other herder come first (a local Voronoi cell); topped up with the
     /// other candidates, then with targets inside the goal. Not in the paper.
     NearestOwnOutsideGoal,
+    /// Like [`NearestOwnOutsideGoal`](Self::NearestOwnOutsideGoal), but of this herder's own
+    /// candidates the ones **farthest from the goal** are sensed (then the others' nearest
+    /// first, then targets inside): a herder sees the outer edge of its own part of the flock,
+    /// the targets an outside-in gathering brings in first. Not in the paper.
+    OwnFarthestOutsideGoal,
 }
 
 /// How many of the nearest targets outside the goal [`Sensing::NearestOwnOutsideGoal`] sorts
@@ -101,10 +106,12 @@ impl Sensing {
             "nearest" => Ok(Sensing::Nearest),
             "outside-goal" => Ok(Sensing::NearestOutsideGoal),
             "own-outside-goal" => Ok(Sensing::NearestOwnOutsideGoal),
+            "own-farthest-outside-goal" => Ok(Sensing::OwnFarthestOutsideGoal),
             _ => Err(crate::error::config(
                 "sensing",
                 format!(
-                    "unknown sensing '{s}' (expected nearest, outside-goal or own-outside-goal)"
+                    "unknown sensing '{s}' (expected nearest, outside-goal, own-outside-goal \
+                     or own-farthest-outside-goal)"
                 ),
             )),
         }
@@ -116,6 +123,7 @@ impl Sensing {
             Sensing::Nearest => "nearest",
             Sensing::NearestOutsideGoal => "outside-goal",
             Sensing::NearestOwnOutsideGoal => "own-outside-goal",
+            Sensing::OwnFarthestOutsideGoal => "own-farthest-outside-goal",
         }
     }
 }
@@ -254,7 +262,10 @@ impl SelectionObserver {
 
     /// `NearestOwnOutsideGoal`: the nearest other herder's position (ties: lowest index).
     fn other_herder(&mut self, state: &State, j: usize) -> Option<Vec2> {
-        if self.sensing != Sensing::NearestOwnOutsideGoal {
+        if !matches!(
+            self.sensing,
+            Sensing::NearestOwnOutsideGoal | Sensing::OwnFarthestOutsideGoal
+        ) {
             return None;
         }
         nearest_k(
@@ -300,9 +311,19 @@ impl SelectionObserver {
                 nearest_k(h, pos, k, None, &mut self.scratch, &mut self.local);
             }
             if let (Some(o), 0) = (other, part) {
-                // Stable: own candidates first, each group nearest first.
-                self.local
-                    .sort_by_key(|&l| (pos[l] - h).norm() > (pos[l] - o).norm());
+                // Stable: own candidates first, each group nearest first (or the own ones
+                // farthest from the goal first).
+                let farthest = self.sensing == Sensing::OwnFarthestOutsideGoal;
+                self.local.sort_by(|&a, &b| {
+                    let not_own = |l: usize| (pos[l] - h).norm() > (pos[l] - o).norm();
+                    not_own(a).cmp(&not_own(b)).then_with(|| {
+                        if farthest && !not_own(a) {
+                            pos[b].norm().total_cmp(&pos[a].norm())
+                        } else {
+                            std::cmp::Ordering::Equal
+                        }
+                    })
+                });
                 self.local.truncate(want);
             }
             targets.extend(self.local.iter().map(|&l| ids[l]));

@@ -38,7 +38,7 @@ fn expected(s: &State, j: usize, m_hat: usize, sensing: Sensing) -> Vec<usize> {
             v.extend(by_distance(s, h, (0..m).filter(|i| !outside(i))));
             v
         }
-        Sensing::NearestOwnOutsideGoal => {
+        Sensing::NearestOwnOutsideGoal | Sensing::OwnFarthestOutsideGoal => {
             let other = (0..s.herders.len())
                 .filter(|&k| k != j)
                 .min_by(|&a, &b| {
@@ -51,7 +51,20 @@ fn expected(s: &State, j: usize, m_hat: usize, sensing: Sensing) -> Vec<usize> {
             let mut cand = by_distance(s, h, (0..m).filter(outside));
             cand.truncate(shepherd_env::observation::OWN_CANDIDATES.max(m_hat));
             if let Some(o) = other {
-                cand.sort_by_key(|&i| (s.targets[i] - h).norm() > (s.targets[i] - o).norm());
+                let not_own = |i: usize| (s.targets[i] - h).norm() > (s.targets[i] - o).norm();
+                if sensing == Sensing::OwnFarthestOutsideGoal {
+                    cand.sort_by(|&a, &b| {
+                        not_own(a).cmp(&not_own(b)).then_with(|| {
+                            if not_own(a) {
+                                std::cmp::Ordering::Equal
+                            } else {
+                                s.targets[b].norm().total_cmp(&s.targets[a].norm())
+                            }
+                        })
+                    });
+                } else {
+                    cand.sort_by_key(|&i| not_own(i));
+                }
             }
             cand.truncate(m_hat);
             cand.extend(by_distance(s, h, (0..m).filter(|i| !outside(i))));
@@ -68,8 +81,8 @@ fn coords(n: std::ops::Range<usize>) -> impl Strategy<Value = Vec<(f64, f64)>> {
 }
 
 proptest! {
-    // Each case senses up to 320 targets by brute force; 48 cases keep the debug profile quick.
-    #![proptest_config(ProptestConfig::with_cases(48))]
+    // Each case senses up to 320 targets by brute force; 64 cases keep the debug profile quick.
+    #![proptest_config(ProptestConfig::with_cases(64))]
 
     /// Each sensing rule senses exactly its brute-force set, one herder at a time and for all
     /// herders at once (with and without the grid path, which starts at 256 targets).
@@ -78,9 +91,14 @@ proptest! {
         hs in coords(2..6),
         ts in coords(5..40),
         many in any::<bool>(),
-        rule in 0usize..3,
+        rule in 0usize..4,
     ) {
-        let sensing = [Sensing::Nearest, Sensing::NearestOutsideGoal, Sensing::NearestOwnOutsideGoal][rule];
+        let sensing = [
+            Sensing::Nearest,
+            Sensing::NearestOutsideGoal,
+            Sensing::NearestOwnOutsideGoal,
+            Sensing::OwnFarthestOutsideGoal,
+        ][rule];
         let mut ts = ts;
         if many {
             // Past the grid threshold: repeat the targets shifted (distinct positions).
