@@ -5,6 +5,9 @@
 //! cargo run --release --example train_all -- --resume runs/all     # after a kill or Ctrl-C
 //! ```
 //!
+//! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
+//! line), so `--resume` takes neither `--recipe` nor `--quick`.
+//!
 //! The recipe is `shepherd_rl::training::recipe::shipped` (docs/REPRODUCTION.md §3): driving
 //! stage 1, a wide-domain stage 2, a refinement and their mean; the 1h5t selection network; a
 //! cooperative base run, a shaped fine-tune, two fine-tunes with the averaged driver and the
@@ -52,8 +55,9 @@ struct Args {
     /// The recipe: shipped (the shipped networks', REPRODUCTION §3) or paper (the paper's
     /// method as written plus the authors' agent conventions where it is silent; no
     /// cooperation shaping, no averaging).
-    #[arg(long, default_value = "shipped")]
-    recipe: String,
+    /// (default: shipped; a resumed run follows the plan it started with).
+    #[arg(long)]
+    recipe: Option<String>,
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -96,11 +100,32 @@ fn run() -> Result<()> {
     }
     let size = if args.quick { Size::Quick } else { Size::Full };
 
-    // 1. The recipe, stage by stage.
-    let stages = match args.recipe.as_str() {
-        "shipped" => recipe::shipped(&args.out, size, &[])?,
-        "paper" => recipe::paper(&args.out, size, &[])?,
-        other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
+    // 1. The recipe, stage by stage: on --resume the plan the run started with.
+    let planned = if resume {
+        recipe::load_plan(&args.out)?
+    } else {
+        None
+    };
+    let stages = match planned {
+        Some(stages) => {
+            if args.recipe.is_some() || args.quick {
+                anyhow::bail!(
+                    "--resume follows the plan in {}/recipe.json; drop --recipe and --quick",
+                    args.out.display()
+                );
+            }
+            stages
+        }
+        None => {
+            let stages = match args.recipe.as_deref().unwrap_or("shipped") {
+                "shipped" => recipe::shipped(&args.out, size, &[])?,
+                "paper" => recipe::paper(&args.out, size, &[])?,
+                other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
+            };
+            // (A run started before plans were saved resumes from the flags given again.)
+            recipe::save_plan(&args.out, &stages)?;
+            stages
+        }
     };
     let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
     if reports.iter().any(Option::is_none) {

@@ -382,6 +382,27 @@ pub fn paper(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Sta
     ])
 }
 
+const PLAN_FILE: &str = "recipe.json";
+
+/// Writes `stages` to `<out>/recipe.json`, so that a resumed run follows the plan it started
+/// with (whatever flags the resuming command gives, or a later version's recipe).
+pub fn save_plan(out: &Path, stages: &[Stage]) -> anyhow::Result<()> {
+    write_atomic(&out.join(PLAN_FILE), &serde_json::to_vec_pretty(stages)?)?;
+    Ok(())
+}
+
+/// The plan [`save_plan`] wrote into `out`, if there is one.
+pub fn load_plan(out: &Path) -> anyhow::Result<Option<Vec<Stage>>> {
+    let p = out.join(PLAN_FILE);
+    if !p.exists() {
+        return Ok(None);
+    }
+    let bytes = fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+    Ok(Some(
+        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", p.display()))?,
+    ))
+}
+
 /// What `<out>/<stage>/stage.json` records once a stage has finished.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StageReport {
