@@ -105,6 +105,7 @@ pub struct SelectionArgs {
     /// Form of the ε decay: exponential (our reading of the paper's "decay 1e-5") or linear
     /// (the paper authors' agent).
     #[arg(long, default_value = "exponential")]
+    #[serde(default = "default_exploration_schedule")]
     pub exploration_schedule: String,
     /// Floor of ε.
     #[arg(long, default_value_t = 0.01)]
@@ -129,6 +130,7 @@ pub struct SelectionArgs {
     /// What C counts: episodes (our reading of the paper) or gradient-steps (the paper
     /// authors' agent: every 1000 learning steps).
     #[arg(long, default_value = "episodes")]
+    #[serde(default = "default_target_update_unit")]
     pub target_update_unit: String,
     /// Optimiser, replay sampling, ε clock.
     #[command(flatten)]
@@ -227,6 +229,15 @@ pub struct SelectionArgs {
     #[arg(long)]
     #[serde(skip)]
     pub resume: Option<PathBuf>,
+}
+
+// Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
+// arguments lack them.
+fn default_exploration_schedule() -> String {
+    "exponential".into()
+}
+fn default_target_update_unit() -> String {
+    "episodes".into()
 }
 
 /// The flags a `--resume` command line may hold.
