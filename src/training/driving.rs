@@ -35,7 +35,9 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use super::{BestNetwork, ResumeArgs, Selection, finite, write_result};
+use super::{
+    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite, write_result,
+};
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
     DrivingConfig, DrivingEnv, EpisodeRecord, FirstVisible, MlpDriver, Scenario, ValidationConfig,
@@ -213,7 +215,7 @@ struct DrivingState {
     quadrant_streak: [u64; 4],
     stopped_at: Option<u64>,
     evals: Vec<(u64, f64, Option<f64>, Option<f64>)>,
-    best: Option<(u64, f64, Option<f64>)>,
+    best: Option<BestRecord>,
     wall_s: f64,
     invocations: u64,
 }
@@ -286,8 +288,6 @@ pub fn cli_main() -> Result<()> {
     );
     Ok(())
 }
-
-const BEST_FILE: &str = "best.safetensors";
 
 fn run_driving(
     args: &DrivingArgs,
@@ -385,23 +385,8 @@ fn run_driving(
     let mut best: Option<BestNetwork> = None;
     match resumed {
         Some(r) => {
-            if r.agent.config() != &config {
-                anyhow::bail!(
-                    "the checkpoint in {} was made with another agent configuration",
-                    r.dir.display()
-                );
-            }
-            if let Some((episode, success_rate, tau)) = r.state.best {
-                let weights = r
-                    .file(BEST_FILE)?
-                    .ok_or_else(|| anyhow::anyhow!("{} lacks {BEST_FILE}", r.dir.display()))?;
-                best = Some(BestNetwork {
-                    episode,
-                    success_rate,
-                    settling_time: tau.unwrap_or(f64::INFINITY),
-                    weights,
-                });
-            }
+            check_resumed_config(&r, &config)?;
+            best = BestNetwork::restore(r.state.best, &r)?;
             csv = truncate_rows(&csv_path, r.state.episodes_done)?;
             agent = r.agent;
             state = r.state;
@@ -445,16 +430,9 @@ fn run_driving(
                       best: &Option<BestNetwork>,
                       wall_s: f64|
      -> Result<()> {
-        state.best = best
-            .as_ref()
-            .map(|b| (b.episode, b.success_rate, finite(b.settling_time)));
+        state.best = BestNetwork::record(best);
         state.wall_s = wall_s;
-        let files: Vec<(&str, &[u8])> = best
-            .as_ref()
-            .map(|b| (BEST_FILE, b.weights.as_slice()))
-            .into_iter()
-            .collect();
-        ckpts.save(state.episodes_done, agent, &*state, &files)
+        BestNetwork::save_checkpoint(&ckpts, state.episodes_done, agent, &*state, best)
     };
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(

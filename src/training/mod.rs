@@ -265,12 +265,10 @@ struct SelectionState {
     rewards: Vec<f64>,
     cms: Vec<f64>,
     evals: Vec<(u64, f64, Option<f64>, Option<f64>)>,
-    best: Option<(u64, f64, Option<f64>)>,
+    best: Option<BestRecord>,
     wall_s: f64,
     invocations: u64,
 }
-
-const BEST_FILE: &str = "best.safetensors";
 
 pub(crate) fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
@@ -325,6 +323,67 @@ impl BestNetwork {
         }
         Ok(better)
     }
+}
+
+/// What a checkpoint's state records of a [`BestNetwork`]: episode, success rate, τ\* (`None`
+/// when no evaluation succeeded); the weights are saved beside it as [`BEST_FILE`].
+pub(crate) type BestRecord = (u64, f64, Option<f64>);
+
+/// The best-so-far weights' file in a trainer's checkpoint directory.
+pub(crate) const BEST_FILE: &str = "best.safetensors";
+
+impl BestNetwork {
+    /// The record of `best` a checkpoint stores.
+    pub(crate) fn record(best: &Option<BestNetwork>) -> Option<BestRecord> {
+        best.as_ref()
+            .map(|b| (b.episode, b.success_rate, finite(b.settling_time)))
+    }
+
+    /// `best` back from a checkpoint: its record and the weights saved beside it.
+    pub(crate) fn restore<S>(
+        record: Option<BestRecord>,
+        r: &Resumed<S>,
+    ) -> anyhow::Result<Option<BestNetwork>> {
+        let Some((episode, success_rate, tau)) = record else {
+            return Ok(None);
+        };
+        let weights = r
+            .file(BEST_FILE)?
+            .ok_or_else(|| anyhow::anyhow!("{} lacks {BEST_FILE}", r.dir.display()))?;
+        Ok(Some(BestNetwork {
+            episode,
+            success_rate,
+            settling_time: tau.unwrap_or(f64::INFINITY),
+            weights,
+        }))
+    }
+
+    /// Saves a trainer's checkpoint after `episodes_done` episodes, `best`'s weights beside it.
+    pub(crate) fn save_checkpoint<S: Serialize>(
+        ckpts: &Checkpoints,
+        episodes_done: u64,
+        agent: &DqnAgent,
+        state: &S,
+        best: &Option<BestNetwork>,
+    ) -> anyhow::Result<()> {
+        let files: Vec<(&str, &[u8])> = best
+            .as_ref()
+            .map(|b| (BEST_FILE, b.weights.as_slice()))
+            .into_iter()
+            .collect();
+        ckpts.save(episodes_done, agent, state, &files)
+    }
+}
+
+/// Refuses a checkpoint whose agent was built with another configuration than `config`.
+pub(crate) fn check_resumed_config<S>(r: &Resumed<S>, config: &DqnConfig) -> anyhow::Result<()> {
+    if r.agent.config() != config {
+        anyhow::bail!(
+            "the checkpoint in {} was made with another agent configuration",
+            r.dir.display()
+        );
+    }
+    Ok(())
 }
 
 /// `mlp` as safetensors with dqn-core's tensor names (`net.0`, `net.2`, …).
@@ -626,23 +685,14 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     let mut best: Option<BestNetwork> = None;
     match resumed {
         Some(r) => {
-            if r.agent.config() != &config || r.agent.obs_dim() != obs_dim {
+            check_resumed_config(&r, &config)?;
+            if r.agent.obs_dim() != obs_dim {
                 anyhow::bail!(
-                    "the checkpoint in {} was made with another agent configuration",
+                    "the checkpoint in {} has another observation",
                     r.dir.display()
                 );
             }
-            if let Some((episode, success_rate, tau)) = r.state.best {
-                let weights = r
-                    .file(BEST_FILE)?
-                    .ok_or_else(|| anyhow::anyhow!("{} lacks {BEST_FILE}", r.dir.display()))?;
-                best = Some(BestNetwork {
-                    episode,
-                    success_rate,
-                    settling_time: tau.unwrap_or(f64::INFINITY),
-                    weights,
-                });
-            }
+            best = BestNetwork::restore(r.state.best, &r)?;
             csv = crate::resume::truncate_rows(&csv_path, r.state.episodes_done)?;
             agent = r.agent;
             state = r.state;
@@ -703,16 +753,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                       best: &Option<BestNetwork>,
                       wall_s: f64|
      -> anyhow::Result<()> {
-        state.best = best
-            .as_ref()
-            .map(|b| (b.episode, b.success_rate, finite(b.settling_time)));
+        state.best = BestNetwork::record(best);
         state.wall_s = wall_s;
-        let files: Vec<(&str, &[u8])> = best
-            .as_ref()
-            .map(|b| (BEST_FILE, b.weights.as_slice()))
-            .into_iter()
-            .collect();
-        ckpts.save(state.episodes_done, agent, &*state, &files)
+        BestNetwork::save_checkpoint(&ckpts, state.episodes_done, agent, &*state, best)
     };
     let mut eval_cfg = EnvConfig {
         selection_window: 1,
