@@ -247,7 +247,7 @@ impl DqnAgent {
         let path = path.as_ref();
         let (_, _, meta_path) = checkpoint_paths(path);
         let replay = replay_path(path);
-        let mut agent = Self::load_impl(path, true)?;
+        let (mut agent, meta) = Self::load_impl(path, true)?;
         let bad = |reason: String| DqnError::BadCheckpoint {
             path: replay.clone(),
             reason,
@@ -255,12 +255,6 @@ impl DqnAgent {
         let bytes = std::fs::read(&replay).map_err(io_err(&replay))?;
         let buffer =
             ReplayBuffer::from_safetensors_bytes(&bytes).map_err(|e| bad(format!("{e}")))?;
-        let json = std::fs::read(&meta_path).map_err(io_err(&meta_path))?;
-        let meta: CheckpointMeta =
-            serde_json::from_slice(&json).map_err(|source| DqnError::Json {
-                path: meta_path.clone(),
-                source,
-            })?;
         if meta.replay_total_pushed != Some(buffer.total_pushed()) {
             return Err(bad(format!(
                 "holds {} pushed transitions, the sidecar {} records {:?}: not from the same save",
@@ -333,10 +327,11 @@ impl DqnAgent {
     /// online one and the optimiser starts fresh. Weights whose shapes differ from the
     /// sidecar's shape give [`DqnError::ShapeMismatch`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self, DqnError> {
-        Self::load_impl(path.as_ref(), false)
+        Ok(Self::load_impl(path.as_ref(), false)?.0)
     }
 
-    fn load_impl(path: &Path, full: bool) -> Result<Self, DqnError> {
+    /// The agent and the sidecar it was rebuilt from.
+    fn load_impl(path: &Path, full: bool) -> Result<(Self, CheckpointMeta), DqnError> {
         let (weights_path, train_path, meta_path) = checkpoint_paths(path);
         let json = std::fs::read(&meta_path).map_err(io_err(&meta_path))?;
         let meta: CheckpointMeta =
@@ -400,7 +395,7 @@ impl DqnAgent {
         agent.num_target_updates = meta.num_target_updates;
         agent.exploration_ticks = meta.exploration_ticks;
         agent.epsilon = agent.config.exploration.epsilon_at(meta.exploration_ticks);
-        Ok(agent)
+        Ok((agent, meta))
     }
 
     /// Loads network weights only from a safetensors file (F32) — e.g. `B.safetensors` of a
