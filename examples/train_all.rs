@@ -25,15 +25,20 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use anyhow::Context;
 use anyhow::Result;
 use clap::Parser;
+use serde::Deserialize;
 use serde::Serialize;
+use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, validate,
 };
+use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::provenance::Provenance;
 use shepherd_rl::resume::StopSignal;
+use shepherd_rl::sim::ModelParams;
 use shepherd_rl::training::recipe::{self, Size, StageReport};
 
 #[derive(Parser, Debug, Serialize)]
@@ -70,11 +75,27 @@ struct Args {
     /// Threads of the Table's validation.
     #[arg(long, default_value_t = 2)]
     threads: usize,
+    /// Targets m of the selection networks (default: the paper's 5): every selection stage
+    /// trains with it and the Table's 1h5t and 2h5t rows become 1h<m>t and 2h<m>t.
+    #[arg(long)]
+    targets: Option<usize>,
+    /// The model's parameters, passed on to every stage and used by the Table.
+    #[command(flatten)]
+    model: ModelArgs,
 }
+
+/// What the Table needs beyond the networks, saved beside the plan so that a resumed run
+/// validates the model it trained.
+#[derive(Serialize, Deserialize, Default)]
+struct TableSpec {
+    targets: Option<usize>,
+    model: ModelArgs,
+}
+const TABLE_SPEC: &str = "table-spec.json";
 
 #[derive(Serialize)]
 struct TableRow {
-    row: &'static str,
+    row: String,
     seed: u64,
     goal: &'static str,
     success_rate: f64,
@@ -106,25 +127,51 @@ fn run() -> Result<()> {
     } else {
         None
     };
-    let stages = match planned {
+    let spec_path = args.out.join(TABLE_SPEC);
+    let (stages, spec) = match planned {
         Some(stages) => {
-            if args.recipe.is_some() || args.quick {
+            if args.recipe.is_some()
+                || args.quick
+                || args.targets.is_some()
+                || !args.model.is_empty()
+            {
                 anyhow::bail!(
-                    "--resume follows the plan in {}/recipe.json; drop --recipe and --quick",
+                    "--resume follows the plan in {}/recipe.json; drop --recipe, --quick, \
+                     --targets and the model's flags",
                     args.out.display()
                 );
             }
-            stages
+            let spec: TableSpec = match std::fs::read(&spec_path) {
+                Ok(bytes) => serde_json::from_slice(&bytes)
+                    .with_context(|| format!("parsing {}", spec_path.display()))?,
+                // (A plan saved before the spec was: the paper's model, 5 targets.)
+                Err(_) => TableSpec::default(),
+            };
+            (stages, spec)
         }
         None => {
+            let mut pass = recipe::Passthrough {
+                all: args.model.to_flags(),
+                selection: Vec::new(),
+            };
+            if let Some(m) = args.targets {
+                pass.selection = vec!["--targets".into(), m.to_string()];
+            }
             let stages = match args.recipe.as_deref().unwrap_or("shipped") {
-                "shipped" => recipe::shipped(&args.out, size, &[])?,
-                "paper" => recipe::paper(&args.out, size, &[])?,
+                "shipped" => recipe::shipped(&args.out, size, &pass)?,
+                "paper" => recipe::paper(&args.out, size, &pass)?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
             };
+            let spec = TableSpec {
+                targets: args.targets,
+                model: args.model.clone(),
+            };
+            // The model is checked before any stage starts.
+            spec.model.apply(ModelParams::default())?;
             // (A run started before plans were saved resumes from the flags given again.)
             recipe::save_plan(&args.out, &stages)?;
-            stages
+            write_atomic(&spec_path, &serde_json::to_vec_pretty(&spec)?)?;
+            (stages, spec)
         }
     };
     let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
@@ -151,6 +198,7 @@ fn run() -> Result<()> {
 
     // 2. The Table: the three networks on the validation protocol.
     let mut table = Vec::new();
+    let m = spec.targets.unwrap_or(5);
     for &seed in &args.table_seeds {
         for (row, scenario, goal, robust) in [
             (
@@ -176,7 +224,13 @@ fn run() -> Result<()> {
             if args.table_episodes == 0 {
                 break;
             }
-            let cfg = scenario.config();
+            let mut cfg = scenario.config();
+            cfg.model = spec.model.apply(cfg.model)?;
+            if scenario != Scenario::Driving1h1t {
+                cfg.targets = m;
+                cfg.m_hat = m;
+            }
+            let row = row.replace("5t", &format!("{m}t"));
             let v = ValidationConfig {
                 episodes: args.table_episodes,
                 seed,
@@ -244,7 +298,7 @@ fn run() -> Result<()> {
         wall_s: start.elapsed().as_secs_f64(),
     };
     let path = args.out.join("report.json");
-    shepherd_rl::dqn::checkpoint::write_atomic(&path, &serde_json::to_vec_pretty(&report)?)?;
+    write_atomic(&path, &serde_json::to_vec_pretty(&report)?)?;
     println!(
         "train_all: {} stages ({:.0} s of stage time), this invocation {:.0} s; wrote {}",
         reports.len(),

@@ -29,6 +29,7 @@ use shepherd_rl::env::{
     DrivingController, FirstVisible, HysteresisSelector, MlpDriver, MlpSelector, Scenario, Sensing,
     Sticky, TargetOrder, TargetSelector, ValidationConfig, validate,
 };
+use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
 use shepherd_rl::sim::{Engine, InitialCondition, RadiusLaw};
 
@@ -113,6 +114,9 @@ struct Args {
     /// Fail (exit 3) if the cooperative metric CM is below this (or undefined: one herder).
     #[arg(long)]
     require_cm: Option<f64>,
+    /// The model's parameters (default: the paper's Table).
+    #[command(flatten)]
+    model: ModelArgs,
 }
 
 #[derive(Serialize)]
@@ -133,6 +137,8 @@ struct Summary {
     sticky: bool,
     switch_margin: Option<f64>,
     engine: String,
+    /// The nominal model (the paper's unless --sigma, --lambda, … were given).
+    model: shepherd_rl::sim::ModelParams,
     robust: bool,
     episodes: u64,
     seed: u64,
@@ -191,6 +197,7 @@ fn run() -> Result<()> {
     }
     let scenario = Scenario::parse(&args.scenario)?;
     let mut cfg = scenario.config();
+    cfg.model = args.model.apply(cfg.model)?;
     if let Some(n) = args.herders {
         cfg.herders = n;
         cfg.n_hat = cfg.n_hat.min(n.max(1));
@@ -348,6 +355,7 @@ fn run() -> Result<()> {
         sticky: args.sticky,
         switch_margin: args.switch_margin,
         engine: args.engine.clone(),
+        model: cfg.model,
         robust: args.robust,
         episodes: summary.episodes,
         seed: args.seed,

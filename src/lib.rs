@@ -19,6 +19,7 @@ pub use shepherd_sim as sim;
 
 pub mod cli;
 pub mod herdability;
+pub mod model_args;
 pub mod plot;
 pub mod provenance;
 pub mod replay;

@@ -101,6 +101,10 @@ pub struct DrivingArgs {
     #[command(flatten)]
     #[serde(flatten)]
     pub conventions: super::conventions::AgentConventions,
+    /// The model's parameters (σ, λ, …), in training and in the greedy evaluations.
+    #[command(flatten)]
+    #[serde(default)]
+    pub model: crate::model_args::ModelArgs,
     /// Environment steps per gradient update.
     #[arg(long, default_value_t = 1)]
     pub train_freq: usize,
@@ -300,7 +304,13 @@ fn run_driving(
     let env_cfg = DrivingConfig {
         horizon: args.horizon,
         settle_steps: args.settle_steps,
+        model: args.model.apply(DrivingConfig::default().model)?,
         ..DrivingConfig::default()
+    };
+    // The greedy evaluations' scenarios, with the same model.
+    let with_model = |mut c: crate::env::EnvConfig| {
+        c.model = env_cfg.model;
+        c
     };
     let mut env = DrivingEnv::new(env_cfg)?;
     let config = DqnConfig {
@@ -539,7 +549,7 @@ fn run_driving(
             };
             let v_max_h = env_cfg.model.v_max_h;
             let s = validate(
-                &Scenario::Driving1h1t.config(),
+                &with_model(Scenario::Driving1h1t.config()),
                 &v,
                 |_| {
                     (
@@ -555,7 +565,7 @@ fn run_driving(
                     ..v
                 };
                 let s = validate(
-                    &Scenario::Cooperative2h5t.config(),
+                    &with_model(Scenario::Cooperative2h5t.config()),
                     &v,
                     |_| {
                         (

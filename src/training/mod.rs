@@ -12,9 +12,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
-    CooperationTracker, DrivingController, EnvConfig, MlpDriver, MlpSelector, Scenario,
-    ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, episode_rng, plain_mlp::PlainMlp,
-    validate,
+    CooperationTracker, DrivingController, EnvConfig, HysteresisSelector, MlpDriver, MlpSelector,
+    Scenario, ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, episode_rng,
+    plain_mlp::PlainMlp, validate,
 };
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
@@ -136,6 +136,10 @@ pub struct SelectionArgs {
     #[command(flatten)]
     #[serde(flatten)]
     pub conventions: conventions::AgentConventions,
+    /// The model's parameters (σ, λ, …), in training and in the greedy evaluations.
+    #[command(flatten)]
+    #[serde(default)]
+    pub model: crate::model_args::ModelArgs,
     /// Loss: mse or huber.
     #[arg(long, default_value = "mse")]
     pub loss: String,
@@ -183,6 +187,11 @@ pub struct SelectionArgs {
     /// Evaluate with this horizon (default: the training N_h).
     #[arg(long)]
     pub eval_horizon: Option<u64>,
+    /// Evaluate with the switching margin of `validate --switch-margin` (the
+    /// `HysteresisSelector`; not in the paper; not with --sticky).
+    #[arg(long)]
+    #[serde(default)]
+    pub eval_switch_margin: Option<f64>,
     /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
     #[arg(long, default_value_t = false)]
     pub save_every_eval: bool,
@@ -587,6 +596,7 @@ fn run_selection(
         settle_steps: args.settle_steps,
         selection_window: args.nw,
         k5: args.k5,
+        model: args.model.apply(base.model)?,
         ..base
     };
     let driver = MlpDriver::new(driver_mlp, cfg.model.v_max_h)?;
@@ -768,6 +778,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         eval_cfg.set_disc_radius(radius);
     }
     eval_cfg.validate()?;
+    if args.sticky && args.eval_switch_margin.is_some() {
+        anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
+    }
     let sensed_reward = match args.reward.as_str() {
         "global" => false,
         "sensed" => true,
@@ -860,12 +873,16 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = export(&agent)?;
             let net = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
+            let hysteresis = args
+                .eval_switch_margin
+                .map(|x| HysteresisSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat, x))
+                .transpose()?;
             let sticky = args.sticky;
             let selector = move || -> Box<dyn TargetSelector> {
-                if sticky {
-                    Box::new(Sticky::new(net.clone()))
-                } else {
-                    Box::new(net.clone())
+                match (&hysteresis, sticky) {
+                    (Some(h), _) => Box::new(h.clone()),
+                    (None, true) => Box::new(Sticky::new(net.clone())),
+                    (None, false) => Box::new(net.clone()),
                 }
             };
             let v = ValidationConfig {

@@ -97,9 +97,20 @@ fn flags(s: &str) -> Vec<String> {
     s.split_whitespace().map(String::from).collect()
 }
 
-/// The recipe of the three shipped networks (docs/REPRODUCTION.md §3), into `out`. `extra`
-/// flags go to every trainer stage after the recipe's own (so they override it).
-pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Stage>> {
+/// Flags passed on to a recipe's trainer stages, after the recipe's own (so they override
+/// them): how `train_all --sigma 0.8 --targets 4` retrains everything for another model.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Passthrough {
+    /// To every trainer stage (the model's flags, e.g. `--sigma 0.8`).
+    pub all: Vec<String>,
+    /// To the selection trainers only (e.g. `--targets 4`: the 1h5t and 2h5t networks become
+    /// 1h4t and 2h4t ones; the driving network always has one target).
+    pub selection: Vec<String>,
+}
+
+/// The recipe of the three shipped networks (docs/REPRODUCTION.md §3), into `out`; `extra`
+/// is passed on to its trainer stages.
+pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     let quick = size == Size::Quick;
     // (episodes, evaluation every, checkpoints averaged) of the stages whose length matters.
@@ -120,9 +131,14 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             .map(|e| p(stage, &format!("cooperative-ep{e}.safetensors")))
             .collect()
     };
-    let trainer = |f: String, shrink: &str| -> Vec<String> {
+    let driving_trainer = |f: String, shrink: &str| -> Vec<String> {
         let mut v = flags(&(f + shrink));
-        v.extend(extra.iter().cloned());
+        v.extend(extra.all.iter().cloned());
+        v
+    };
+    let selection_trainer = |f: String, shrink: &str| -> Vec<String> {
+        let mut v = flags(&(f + shrink));
+        v.extend(extra.all.iter().chain(&extra.selection).cloned());
         v
     };
     let coop_flags = "--double-dqn --buffer-size 100000 --loss huber --reward-scale 0.001 \
@@ -136,7 +152,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "driving-1",
             &[],
             "train_driving",
-            trainer(
+            driving_trainer(
                 format!("--seed 0 --episodes {} --buffer-size 100000", n(4000, 4)),
                 shrink_driving,
             ),
@@ -146,7 +162,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "driving-2",
             &["driving-1"],
             "train_driving",
-            trainer(
+            driving_trainer(
                 format!(
                     "--seed 0 --init {} --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 \
                      --buffer-size 100000 --eval-episodes 300 --eval-p2p-episodes {} --episodes {}",
@@ -162,7 +178,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "driving-refine",
             &["driving-2"],
             "train_driving",
-            trainer(
+            driving_trainer(
                 format!(
                     "--seed 0 --init {} --exploration-rate 0.03 --learning-rate 5e-5 \
                      --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
@@ -192,7 +208,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "selection",
             &["driving-2"],
             "train_selection",
-            trainer(
+            selection_trainer(
                 format!(
                     "--seed 0 --driver {} {coop_flags} --episodes {}",
                     p("driving-2", "driving.safetensors"),
@@ -208,7 +224,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "cooperative-base",
             &["driving-2"],
             "train_cooperative",
-            trainer(
+            selection_trainer(
                 format!(
                     "--seed 1 --driver {} {coop_flags} --episodes {}",
                     p("driving-2", "driving.safetensors"),
@@ -222,7 +238,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
             "cooperative-shaped",
             &["cooperative-base", "driving-2"],
             "train_cooperative",
-            trainer(
+            selection_trainer(
                 format!(
                     "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
                      --save-every-eval --episodes {}",
@@ -253,7 +269,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
         "cooperative-ft1",
         &["cooperative-shaped", "driving"],
         "train_cooperative",
-        trainer(
+        selection_trainer(
             format!(
                 "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
                  --save-every-eval --episodes {}",
@@ -272,7 +288,7 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
         "cooperative-ft2",
         &["cooperative-shaped-soup", "driving"],
         "train_cooperative",
-        trainer(
+        selection_trainer(
             format!(
                 "--seed 2 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
                  --save-every-eval --episodes {}",
@@ -323,15 +339,20 @@ pub fn shipped(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<S
 /// copies every 1000 learning steps, so C = 1000 gradient steps is used (the issue's reading);
 /// the paper gives the ε decay as "1e-5" without its form and the authors' code decays
 /// linearly (by 5e-7), so the paper's number is used in the authors' form.
-pub fn paper(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Stage>> {
+pub fn paper(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     let quick = size == Size::Quick;
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
     let authors = "--optimizer rmsprop --loss mse --replay-sampling without-replacement \
                    --target-update-unit gradient-steps --target-update-interval 1000";
-    let trainer = |f: String, shrink: &str| -> Vec<String> {
+    let driving_trainer = |f: String, shrink: &str| -> Vec<String> {
         let mut v = flags(&(f + shrink));
-        v.extend(extra.iter().cloned());
+        v.extend(extra.all.iter().cloned());
+        v
+    };
+    let selection_trainer = |f: String, shrink: &str| -> Vec<String> {
+        let mut v = flags(&(f + shrink));
+        v.extend(extra.all.iter().chain(&extra.selection).cloned());
         v
     };
     let shrink_driving = if quick {
@@ -356,7 +377,7 @@ pub fn paper(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Sta
             "driving",
             &[],
             "train_driving",
-            trainer(
+            driving_trainer(
                 format!(
                     "--seed 0 {authors} --eval-every 0 --episodes {}",
                     n(2000, 4)
@@ -369,14 +390,14 @@ pub fn paper(out: &Path, size: Size, extra: &[String]) -> anyhow::Result<Vec<Sta
             "selection",
             &["driving"],
             "train_selection",
-            trainer(selection(1, n(20_000, 4)), shrink_selection),
+            selection_trainer(selection(1, n(20_000, 4)), shrink_selection),
             out,
         )?,
         stage(
             "cooperative",
             &["driving"],
             "train_cooperative",
-            trainer(selection(2, n(10_000, 4)), shrink_selection),
+            selection_trainer(selection(2, n(10_000, 4)), shrink_selection),
             out,
         )?,
     ])
