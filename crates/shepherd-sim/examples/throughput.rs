@@ -4,13 +4,16 @@
 //! figure is what one core delivers while it runs this thread. Same layouts as `benches/step.rs`.
 //!
 //! Every case runs with both engines (`exact`, the reference, and `fast`, see
-//! `shepherd_sim::Engine`), back to back, so their ratio is measured under the same load.
+//! `shepherd_sim::Engine`), back to back, so their ratio is measured under the same load; the
+//! `step_batch` case also with the structure-of-arrays engine (`batch`,
+//! `shepherd_sim::batch::BatchSimulator`, its own normal sampler).
 //!
 //! `cargo run --release -p shepherd-sim --example throughput [seconds per case] [case filter]`
 //! (the filter keeps the cases whose name contains it, e.g. `step_batch`).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use shepherd_sim::batch::{BatchSimulator, BatchState};
 use shepherd_sim::{Engine, InitialCondition, ModelParams, Simulator, State, Vec2};
 use std::hint::black_box;
 use std::time::Instant;
@@ -131,5 +134,22 @@ fn main() {
                 .unwrap()
         });
         row(&case, eng, lay, e * m, r);
+        if eng == "fast" {
+            // The third engine, on the same episodes and RNG seeds, right after the other two.
+            let mut rngs: Vec<ChaCha8Rng> = (0..e as u64).map(ChaCha8Rng::seed_from_u64).collect();
+            let batch0 = BatchState::from_states(&states0).unwrap();
+            let mut batch = batch0.clone();
+            let mut sim = BatchSimulator::new(ModelParams::default()).unwrap();
+            let mut k = 0u32;
+            let r = measure(secs, || {
+                k += 1;
+                if k.is_multiple_of(RESET) {
+                    batch.clone_from(&batch0);
+                }
+                sim.step(black_box(&mut batch), black_box(&u), &mut rngs)
+                    .unwrap()
+            });
+            row(&case, "batch", lay, e * m, r);
+        }
     }
 }

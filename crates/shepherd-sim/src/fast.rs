@@ -140,8 +140,9 @@ fn exp_clamped(y: f64) -> f64 {
 
 /// Lane-wise IEEE operations, implemented for `f64` (one lane), AVX2's `__m256d` and AVX-512F's
 /// `__m512d`, each a single correctly rounded instruction per lane, so every implementation
-/// gives the same bits. Unsafe: the vector ones need their CPU feature.
-trait Lanes: Copy {
+/// gives the same bits. Unsafe: the vector ones need their CPU feature. (Also used by
+/// [`crate::batch`], whose extra operations below are exact bit manipulations or selections.)
+pub(crate) trait Lanes: Copy {
     /// Lanes per value.
     const N: usize;
     unsafe fn splat(x: f64) -> Self;
@@ -162,7 +163,23 @@ trait Lanes: Copy {
     unsafe fn keep(self, r: Self, y: Self, y_max: Self) -> Self;
     /// Whether every lane has `self ≥ b` (false for a NaN lane).
     unsafe fn all_ge(self, b: Self) -> bool;
+    /// `if self < b { x } else { y }` lane-wise.
+    unsafe fn select_lt(self, b: Self, x: Self, y: Self) -> Self;
+    /// The lane's bits `w` as a `u64`: `f64::from_bits((w >> 12) | 1.0f64.to_bits())`, a
+    /// number in `[1, 2)` whose 52 mantissa bits are the top 52 bits of `w`.
+    unsafe fn one_to_two_from_bits(self) -> Self;
+    /// For a positive normal `x`: its binary exponent as an `f64` (`⌊log2 x⌋`, exact) and its
+    /// mantissa `x·2^−e ∈ [1, 2)` (exact).
+    unsafe fn exponent_mantissa(self) -> (Self, Self);
 }
+
+/// `1.0f64.to_bits()`, and the mask of the 52 mantissa bits.
+const ONE_BITS: u64 = 0x3ff0_0000_0000_0000;
+const MANT_MASK: u64 = 0x000f_ffff_ffff_ffff;
+/// `2^52` as bits: or-ing a 12-bit integer `i` into its mantissa gives `2^52 + i` exactly.
+const TWO52_BITS: u64 = 0x4330_0000_0000_0000;
+/// `2^52 + 1023`: subtracted from `2^52 + biased exponent` gives the exponent exactly.
+const TWO52_PLUS_BIAS: f64 = 4_503_599_627_371_519.0;
 
 impl Lanes for f64 {
     const N: usize = 1;
@@ -220,11 +237,25 @@ impl Lanes for f64 {
     unsafe fn all_ge(self, b: Self) -> bool {
         self >= b
     }
+    #[inline(always)]
+    unsafe fn select_lt(self, b: Self, x: Self, y: Self) -> Self {
+        if self < b { x } else { y }
+    }
+    #[inline(always)]
+    unsafe fn one_to_two_from_bits(self) -> Self {
+        f64::from_bits((self.to_bits() >> 12) | ONE_BITS)
+    }
+    #[inline(always)]
+    unsafe fn exponent_mantissa(self) -> (Self, Self) {
+        let b = self.to_bits();
+        let e = f64::from_bits((b >> 52) | TWO52_BITS) - TWO52_PLUS_BIAS;
+        (e, f64::from_bits((b & MANT_MASK) | ONE_BITS))
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::Lanes;
+    use super::{Lanes, MANT_MASK, ONE_BITS, TWO52_BITS, TWO52_PLUS_BIAS};
     use std::arch::x86_64::*;
 
     // SAFETY (every method): callers run these only where the CPU has AVX2 resp. AVX-512F, and
@@ -291,6 +322,33 @@ mod x86 {
         unsafe fn all_ge(self, b: Self) -> bool {
             unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(self, b)) == 0xF }
         }
+        #[inline(always)]
+        unsafe fn select_lt(self, b: Self, x: Self, y: Self) -> Self {
+            unsafe { _mm256_blendv_pd(y, x, _mm256_cmp_pd::<_CMP_LT_OQ>(self, b)) }
+        }
+        #[inline(always)]
+        unsafe fn one_to_two_from_bits(self) -> Self {
+            unsafe {
+                let w = _mm256_srli_epi64::<12>(_mm256_castpd_si256(self));
+                _mm256_castsi256_pd(_mm256_or_si256(w, _mm256_set1_epi64x(ONE_BITS as i64)))
+            }
+        }
+        #[inline(always)]
+        unsafe fn exponent_mantissa(self) -> (Self, Self) {
+            unsafe {
+                let b = _mm256_castpd_si256(self);
+                let eb = _mm256_or_si256(
+                    _mm256_srli_epi64::<52>(b),
+                    _mm256_set1_epi64x(TWO52_BITS as i64),
+                );
+                let e = _mm256_sub_pd(_mm256_castsi256_pd(eb), _mm256_set1_pd(TWO52_PLUS_BIAS));
+                let m = _mm256_or_si256(
+                    _mm256_and_si256(b, _mm256_set1_epi64x(MANT_MASK as i64)),
+                    _mm256_set1_epi64x(ONE_BITS as i64),
+                );
+                (e, _mm256_castsi256_pd(m))
+            }
+        }
     }
 
     impl Lanes for __m512d {
@@ -354,6 +412,34 @@ mod x86 {
         unsafe fn all_ge(self, b: Self) -> bool {
             unsafe { _mm512_cmp_pd_mask::<_CMP_GE_OQ>(self, b) == 0xFF }
         }
+        #[inline(always)]
+        unsafe fn select_lt(self, b: Self, x: Self, y: Self) -> Self {
+            // `mask_blend(k, a, b)` takes `b` where `k` is set.
+            unsafe { _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(self, b), y, x) }
+        }
+        #[inline(always)]
+        unsafe fn one_to_two_from_bits(self) -> Self {
+            unsafe {
+                let w = _mm512_srli_epi64::<12>(_mm512_castpd_si512(self));
+                _mm512_castsi512_pd(_mm512_or_si512(w, _mm512_set1_epi64(ONE_BITS as i64)))
+            }
+        }
+        #[inline(always)]
+        unsafe fn exponent_mantissa(self) -> (Self, Self) {
+            unsafe {
+                let b = _mm512_castpd_si512(self);
+                let eb = _mm512_or_si512(
+                    _mm512_srli_epi64::<52>(b),
+                    _mm512_set1_epi64(TWO52_BITS as i64),
+                );
+                let e = _mm512_sub_pd(_mm512_castsi512_pd(eb), _mm512_set1_pd(TWO52_PLUS_BIAS));
+                let m = _mm512_or_si512(
+                    _mm512_and_si512(b, _mm512_set1_epi64(MANT_MASK as i64)),
+                    _mm512_set1_epi64(ONE_BITS as i64),
+                );
+                (e, _mm512_castsi512_pd(m))
+            }
+        }
     }
 }
 
@@ -392,7 +478,7 @@ unsafe fn exp_v<V: Lanes>(y: V) -> V {
 
 /// [`pair_coef`] on every lane.
 #[inline(always)]
-unsafe fn coef_v<V: Lanes>(dx: V, dy: V, lambda: V, s: V) -> V {
+pub(crate) unsafe fn coef_v<V: Lanes>(dx: V, dy: V, lambda: V, s: V) -> V {
     unsafe {
         let r = dx.mul(dx).add(dy.mul(dy)).sqrt();
         let y = r.sub(lambda).mul(s);

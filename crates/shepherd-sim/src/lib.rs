@@ -14,6 +14,9 @@
 //!   [`Simulator::interaction_field`]: the repulsion on every target, as the step computes it.
 //! - [`Engine`]: [`Engine::Exact`] (the default, the reference bits) or [`Engine::Fast`] (the
 //!   same model with a vectorised logistic kernel, [`fast`], weights within `1e-15`).
+//! - [`batch`]: a third engine, [`batch::BatchSimulator`] stepping a [`batch::BatchState`]
+//!   (many episodes of one size as a structure of arrays, vectorised across episodes, with a
+//!   vectorised Box–Muller sampler: the same model, other random numbers).
 //! - [`kernel`]: `i^HT` (a herder exactly on a target exerts zero force); [`sensing`]:
 //!   k-nearest targets and herders with deterministic tie-breaking.
 //!
@@ -49,6 +52,7 @@ pub use nalgebra;
 pub use rand;
 pub use rand_chacha;
 
+pub mod batch;
 pub mod error;
 pub mod fast;
 pub mod init;
