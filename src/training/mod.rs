@@ -173,6 +173,9 @@ pub struct SelectionArgs {
     /// herder: the paper's) or sensed (each herder's sum over the m̂ targets it sensed when it
     /// chose; the same as global when m̂ = m; not in the paper). With sensed, the
     /// `--same-target-penalty` falls on each herder whose own target another herder also pursues.
+    /// Or cell: each herder's share of the global reward, the targets in its Voronoi cell (the
+    /// targets nearer to it than to any other herder; the herders' shares add up to the global
+    /// reward; not in the paper), with the penalty as for sensed.
     #[arg(long, default_value = "global")]
     pub reward: String,
     /// Evaluate with this many herders (default: the training n).
@@ -781,10 +784,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     if args.sticky && args.eval_switch_margin.is_some() {
         anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
     }
-    let sensed_reward = match args.reward.as_str() {
-        "global" => false,
-        "sensed" => true,
-        other => anyhow::bail!("unknown --reward '{other}' (global or sensed)"),
+    // Which per-herder reward feeds the learner: None = the global one.
+    let per_herder_reward = match args.reward.as_str() {
+        "global" => None,
+        "sensed" => Some(false),
+        "cell" => Some(true),
+        other => anyhow::bail!("unknown --reward '{other}' (global, sensed or cell)"),
     };
     for ep in state.episodes_done..args.episodes {
         if args
@@ -817,10 +822,16 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             let steps = s.info.step - k0;
             let global = same_target_shaping(s.reward, penalty, env.choices(), steps);
             for (j, o) in obs.iter().enumerate() {
-                let shaped = if sensed_reward {
-                    own_target_shaping(s.sensed_rewards[j], penalty, env.choices(), j, steps)
-                } else {
-                    global
+                let shaped = match per_herder_reward {
+                    None => global,
+                    Some(cell) => {
+                        let own = if cell {
+                            s.cell_rewards[j]
+                        } else {
+                            s.sensed_rewards[j]
+                        };
+                        own_target_shaping(own, penalty, env.choices(), j, steps)
+                    }
                 };
                 agent.observe(Transition {
                     obs: o.clone(),

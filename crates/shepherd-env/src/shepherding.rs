@@ -40,6 +40,11 @@ pub struct MultiStep {
     /// for every herder when each senses all targets (`m̂ = m`, as in the paper's training);
     /// with `m̂ < m` it is the herder's local share of the task (not in the paper).
     pub sensed_rewards: Vec<f64>,
+    /// Per herder, eq. `reward_nhmt` restricted to the targets in that herder's Voronoi cell
+    /// (the targets nearer to it than to any other herder; ties go to the lower index), at
+    /// every step of the window, summed over the window. A partition of the global reward: the
+    /// herders' values add up to `reward` (up to rounding). Not in the paper.
+    pub cell_rewards: Vec<f64>,
     /// All targets stayed in the goal for `N_t` steps (success).
     pub terminated: bool,
     /// The horizon `N_h` ran out first.
@@ -304,9 +309,29 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         let choices = self.choices.clone();
         let mut reward = 0.0;
         let mut sensed_rewards = vec![0.0; self.cfg.herders];
+        let mut cell_rewards = vec![0.0; self.cfg.herders];
         for _ in 0..self.cfg.selection_window {
             reward += self.advance(&choices)?;
             let rho_g = self.sim.params().rho_g;
+            for t in &self.state.targets {
+                let outside = (t.norm() - rho_g).max(0.0);
+                if outside > 0.0 {
+                    let owner = self
+                        .state
+                        .herders
+                        .iter()
+                        .map(|h| (h - t).norm_squared())
+                        .enumerate()
+                        .fold(
+                            (0, f64::INFINITY),
+                            |best, (j, d)| {
+                                if d < best.1 { (j, d) } else { best }
+                            },
+                        )
+                        .0;
+                    cell_rewards[owner] -= self.cfg.k5 * outside;
+                }
+            }
             for (r, vis) in sensed_rewards.iter_mut().zip(&self.visible_targets) {
                 *r -= self.cfg.k5
                     * vis
@@ -323,6 +348,7 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             obs: self.obs.clone(),
             reward,
             sensed_rewards,
+            cell_rewards,
             terminated: self.terminated(),
             truncated: self.needs_reset && !self.terminated(),
             info: self.info(),

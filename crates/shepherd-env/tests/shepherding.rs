@@ -276,6 +276,26 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The herders' Voronoi-cell rewards partition the global reward: they add up to it, each
+    /// is ≤ 0.
+    #[test]
+    fn cell_rewards_partition_the_global_reward((n, m, n_hat, m_hat, seed) in sizes(), a in 0usize..100) {
+        let cfg = EnvConfig { herders: n, targets: m, n_hat, m_hat, selection_window: 7,
+                              ..Scenario::Cooperative2h5t.config() };
+        let mut env = ShepherdingEnv::new(cfg, Discrete).unwrap();
+        env.reset(seed).unwrap();
+        let actions: Vec<usize> = (0..n).map(|j| (a + j) % m_hat).collect();
+        let s = env.step(&actions).unwrap();
+        prop_assert_eq!(s.cell_rewards.len(), n);
+        let sum: f64 = s.cell_rewards.iter().sum();
+        prop_assert!((sum - s.reward).abs() <= 1e-9 * (1.0 + s.reward.abs()), "{} vs {}", sum, s.reward);
+        prop_assert!(s.cell_rewards.iter().all(|&r| r <= 0.0));
+    }
+}
+
 // ---------------------------------------------------------------- window and errors
 
 #[test]
