@@ -70,8 +70,9 @@ struct Args {
     /// Episodes per unit of work (sharding and restart granularity).
     #[arg(long, default_value_t = 10)]
     chunk: u64,
-    /// Simulator engine: exact (the reference bits, default) or fast (the vectorised kernel;
-    /// the same statistics within sampling noise, docs/PERFORMANCE.md).
+    /// Simulator engine: exact (the reference bits, default), fast (the vectorised kernel) or
+    /// batch (the structure-of-arrays engine, its own normal sampler); fast and batch give the
+    /// same statistics within sampling noise (docs/PERFORMANCE.md).
     #[arg(long, default_value = "exact")]
     engine: String,
     /// The CI grid: n ∈ {1, 2, 4}, m ∈ {2, 5, 10}, 4 episodes, N_h 4000.
@@ -232,11 +233,7 @@ fn grid(args: &Args) -> Result<GridConfig> {
         horizon: args.horizon,
         sensing: Sensing::parse(&args.sensing)?,
         chunk: args.chunk,
-        engine: match args.engine.as_str() {
-            "exact" => shepherd_rl::sim::Engine::Exact,
-            "fast" => shepherd_rl::sim::Engine::Fast,
-            other => bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
-        },
+        engine: shepherd_rl::cli::parse_engine(&args.engine)?,
     };
     if args.quick {
         g.herders = vec![1, 2, 4];

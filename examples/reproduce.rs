@@ -61,8 +61,9 @@ struct Args {
     /// Output directory.
     #[arg(long, default_value = "out/reproduce")]
     out: PathBuf,
-    /// Simulator engine: exact (the reference bits, default) or fast (the vectorised kernel;
-    /// the same statistics within sampling noise, docs/PERFORMANCE.md).
+    /// Simulator engine: exact (the reference bits, default), fast (the vectorised kernel) or
+    /// batch (the structure-of-arrays engine, its own normal sampler); fast and batch give the
+    /// same statistics within sampling noise (docs/PERFORMANCE.md).
     #[arg(long, default_value = "exact")]
     engine: String,
 }
@@ -93,11 +94,7 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
-    let engine = match args.engine.as_str() {
-        "exact" => shepherd_rl::sim::Engine::Exact,
-        "fast" => shepherd_rl::sim::Engine::Fast,
-        other => anyhow::bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
-    };
+    let engine = shepherd_rl::cli::parse_engine(&args.engine)?;
     let episodes = if args.quick { 100 } else { args.episodes };
     fs::create_dir_all(&args.out)?;
     let driving = pretrained::driving_network();
@@ -439,10 +436,13 @@ fn run() -> Result<()> {
         "Validation, {episodes} episodes per row (10h100t rows: {large_episodes}), seed {}, n_w = 1, radius-uniform disc of radius L/2 (10h100t: radius 60, N_h 20,000, unbounded plane).\n\n| row | paper | ours | episodes | wall s |\n|---|---|---|---:|---:|\n",
         args.seed
     );
-    if engine == shepherd_rl::sim::Engine::Fast {
+    if engine != shepherd_rl::sim::Engine::Exact {
         md.insert_str(
             0,
-            "Simulator engine: fast (`--engine fast`; not the reference bits).\n\n",
+            &format!(
+                "Simulator engine: {0} (`--engine {0}`; not the reference bits).\n\n",
+                args.engine
+            ),
         );
     }
     for r in &rows {

@@ -31,7 +31,7 @@ use shepherd_rl::env::{
 };
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
-use shepherd_rl::sim::{Engine, InitialCondition, RadiusLaw};
+use shepherd_rl::sim::{InitialCondition, RadiusLaw};
 
 #[derive(Parser, Debug)]
 #[command(about = "Validate a driver + selector on a shepherding scenario")]
@@ -89,8 +89,10 @@ struct Args {
     /// (descending distance from the goal; not in the paper; for networks trained with it).
     #[arg(long, default_value = "index")]
     target_order: String,
-    /// Simulator engine: exact (the reference trajectories) or fast (the vectorised logistic
-    /// kernel with the crate's own exp; not bit-identical, see shepherd_sim::Engine).
+    /// Simulator engine: exact (the reference trajectories), fast (the vectorised logistic
+    /// kernel with the crate's own exp) or batch (the structure-of-arrays engine with its own
+    /// normal sampler: other random numbers); fast and batch are not bit-identical, see
+    /// shepherd_sim::Engine.
     #[arg(long, default_value = "exact")]
     engine: String,
     /// Worker threads (0 = all cores).
@@ -293,11 +295,7 @@ fn run() -> Result<()> {
         } else {
             0
         },
-        engine: match args.engine.as_str() {
-            "exact" => Engine::Exact,
-            "fast" => Engine::Fast,
-            other => bail!("--engine: unknown engine '{other}' (expected exact or fast)"),
-        },
+        engine: shepherd_rl::cli::parse_engine(&args.engine)?,
     };
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(

@@ -90,3 +90,23 @@ pub fn num(x: f64, decimals: usize) -> String {
         format!("{x:.decimals$}")
     }
 }
+
+/// The value of the examples' `--engine` flag: `exact` (the default, the reference bits), `fast`
+/// or `batch` (see [`crate::sim::Engine`]).
+///
+/// ```
+/// use shepherd_rl::sim::Engine;
+/// assert_eq!(shepherd_rl::cli::parse_engine("batch").unwrap(), Engine::Batch);
+/// assert!(shepherd_rl::cli::parse_engine("Fast").is_err());
+/// ```
+pub fn parse_engine(name: &str) -> anyhow::Result<crate::sim::Engine> {
+    use crate::sim::Engine;
+    Ok(match name {
+        "exact" => Engine::Exact,
+        "fast" => Engine::Fast,
+        "batch" => Engine::Batch,
+        other => {
+            anyhow::bail!("--engine: unknown engine '{other}' (expected exact, fast or batch)")
+        }
+    })
+}

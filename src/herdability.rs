@@ -609,6 +609,7 @@ fn unit_file(dir: &Path, key: &CellKey, unit: &Unit, engine: crate::sim::Engine)
     let engine = match engine {
         crate::sim::Engine::Exact => "",
         crate::sim::Engine::Fast => "_fast",
+        crate::sim::Engine::Batch => "_batch",
     };
     dir.join(format!(
         "{policy}_n{}_m{}_e{}-{}{engine}.json",

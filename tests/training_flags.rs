@@ -82,3 +82,48 @@ fn a_non_empty_out_is_refused_unless_forced() {
     train_selection(&args(true), driver).unwrap();
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+/// `--behaviour-init-episodes`: refused without `--init`; with ε = 0 and no gradient step the
+/// frozen behaviour is the agent's own greedy policy, so the episodes are the same as without it.
+#[test]
+fn frozen_behaviour_with_no_learning_is_the_agents_own_policy() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-behaviour-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    std::fs::create_dir_all(&tmp).unwrap();
+    let init = PlainMlp::seeded_uniform(&[14, 512, 256, 5], 5).unwrap();
+    let init_path = tmp.join("init.safetensors");
+    std::fs::write(&init_path, safetensors_bytes(&init).unwrap()).unwrap();
+    let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+    let args = |out: &str, frozen: bool, with_init: bool| {
+        let mut a = vec!["train_cooperative", "--herders", "2", "--episodes", "2"];
+        a.extend(["--horizon", "300", "--nw", "10", "--learning-starts", "50000"]);
+        a.extend(["--eval-every", "0", "--exploration-initial", "0"]);
+        a.extend(["--exploration-final", "0"]);
+        if with_init {
+            a.extend(["--init", init_path.to_str().unwrap()]);
+        }
+        if frozen {
+            a.extend(["--behaviour-init-episodes", "2"]);
+        }
+        let out = tmp.join(out);
+        a.extend(["--out", out.to_str().unwrap()]);
+        SelectionArgs::parse_from(a)
+    };
+    let e = train_selection(&args("no-init", true, false), driver.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--behaviour-init-episodes needs --init"), "{e}");
+    // episodes.csv without its wall-clock column.
+    let rows = |out: &str| -> Vec<String> {
+        std::fs::read_to_string(tmp.join(out).join("episodes.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    train_selection(&args("own", false, true), driver.clone()).unwrap();
+    train_selection(&args("frozen", true, true), driver).unwrap();
+    assert_eq!(rows("own").len(), 3);
+    assert_eq!(rows("own"), rows("frozen"));
+    std::fs::remove_dir_all(&tmp).ok();
+}

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use serde::{Deserialize, Serialize};
+use shepherd_sim::rand::Rng;
 
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -195,6 +196,20 @@ pub struct SelectionArgs {
     #[arg(long)]
     #[serde(default)]
     pub eval_switch_margin: Option<f64>,
+    /// For the first K episodes the herders act with the `--init` network frozen (ε-greedy at
+    /// the agent's ε, from the stream `(seed, episode | BEHAVIOUR)`, and with
+    /// `--behaviour-switch-margin`) while the agent learns from those transitions off-policy: a
+    /// value warm-up, and a test of whether a fine-tune degrades through its own changing
+    /// behaviour or through what it learns from good data (not in the paper; 0 = off).
+    #[arg(long, default_value_t = 0)]
+    #[serde(default)]
+    pub behaviour_init_episodes: u64,
+    /// The switching margin of the frozen behaviour of `--behaviour-init-episodes` (as
+    /// `validate --switch-margin`: keep the last target while it is sensed, outside the goal
+    /// and within X·(max Q − min Q) of the best; 0 = greedy).
+    #[arg(long, default_value_t = 0.0)]
+    #[serde(default)]
+    pub behaviour_switch_margin: f64,
     /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
     #[arg(long, default_value_t = false)]
     pub save_every_eval: bool,
@@ -791,6 +806,22 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         "cell" => Some(true),
         other => anyhow::bail!("unknown --reward '{other}' (global, sensed or cell)"),
     };
+    // The frozen behaviour network of --behaviour-init-episodes (it takes raw positions).
+    let behaviour = if args.behaviour_init_episodes > 0 {
+        let Some(p) = &args.init else {
+            anyhow::bail!("--behaviour-init-episodes needs --init (the network to act with)");
+        };
+        let m = args.behaviour_switch_margin;
+        if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
+            anyhow::bail!("--behaviour-switch-margin must be in [0, 1], got {m}");
+        }
+        if args.sticky {
+            anyhow::bail!("--behaviour-init-episodes and --sticky are two different rules");
+        }
+        Some(PlainMlp::from_safetensors_file(p)?.with_input_scale(1.0 / scale)?)
+    } else {
+        None
+    };
     for ep in state.episodes_done..args.episodes {
         if args
             .max_seconds
@@ -809,11 +840,23 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             crate::env::stream::ROBUST_TRAINING,
         )?;
         let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);
+        let frozen = behaviour
+            .as_ref()
+            .filter(|_| ep < args.behaviour_init_episodes);
+        let mut behaviour_rng = episode_rng(args.seed, ep | crate::env::stream::BEHAVIOUR);
         let last = loop {
             for (j, (a, o)) in actions.iter_mut().zip(&obs).enumerate() {
-                *a = match args.sticky.then(|| held_slot(env, j)).flatten() {
-                    Some(slot) => slot,
-                    None => agent.act(o)?,
+                *a = match (args.sticky.then(|| held_slot(env, j)).flatten(), frozen) {
+                    (Some(slot), _) => slot,
+                    (None, Some(net)) => {
+                        let eps = agent.exploration_rate();
+                        if behaviour_rng.random::<f64>() < eps {
+                            behaviour_rng.random_range(0..cfg.m_hat)
+                        } else {
+                            margin_choice(net, o, held_slot(env, j), args.behaviour_switch_margin)?
+                        }
+                    }
+                    (None, None) => agent.act(o)?,
                 };
             }
             let k0 = env.info().step;
@@ -1047,6 +1090,26 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         decisions: agent.num_steps(),
         files,
     })
+}
+
+/// The `HysteresisSelector` rule on one observation: the held slot while its Q-value is within
+/// `margin`·(max Q − min Q) of the best, else the best slot.
+fn margin_choice(
+    net: &PlainMlp,
+    obs: &[f32],
+    held: Option<usize>,
+    margin: f64,
+) -> anyhow::Result<usize> {
+    let q = net.forward(obs)?;
+    let best = crate::env::plain_mlp::argmax(&q);
+    let (hi, lo) = q
+        .iter()
+        .fold((f32::NEG_INFINITY, f32::INFINITY), |(h, l), &v| {
+            (h.max(v), l.min(v))
+        });
+    Ok(held
+        .filter(|&k| q[k] >= hi - margin as f32 * (hi - lo))
+        .unwrap_or(best))
 }
 
 /// The slot (in herder `j`'s sensed list) of the target it chose last, if that target is still

@@ -29,4 +29,7 @@ pub mod stream {
     pub const ROBUST_TRAINING: u64 = 1 << 62;
     /// `train_driving --start-states`: which recorded state an episode starts from.
     pub const START_STATE: u64 = 1 << 61;
+    /// The selection trainers' `--behaviour-init-episodes` exploration draws:
+    /// `(seed, episode | BEHAVIOUR)`.
+    pub const BEHAVIOUR: u64 = (1 << 62) | (1 << 61);
 }

@@ -8,7 +8,8 @@
 //! (amortised copy, < 1 % of the time), so the targets cannot drift off and the layout stays
 //! representative throughout.
 //!
-//! Every case runs with both engines: ids `NxM/layout` (exact) and `NxM/layout/fast`.
+//! Every case runs with both engines: ids `NxM/layout` (exact) and `NxM/layout/fast`; the batch
+//! case also with the structure-of-arrays engine (`shepherd_sim::batch`), id `…/layout/batch`.
 //!
 //! `cargo bench -p shepherd-sim --bench step`; throughput is reported in target-steps
 //! (`Elements`), steps/s = target-steps/s ÷ m.
@@ -16,6 +17,7 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use shepherd_sim::batch::{BatchSimulator, BatchState};
 use shepherd_sim::{Engine, InitialCondition, ModelParams, Simulator, State, Vec2};
 use std::hint::black_box;
 use std::time::Duration;
@@ -34,6 +36,7 @@ fn id(lay: &str, engine: Engine) -> String {
     match engine {
         Engine::Exact => lay.to_string(),
         Engine::Fast => format!("{lay}/fast"),
+        Engine::Batch => format!("{lay}/batch-via-simulator"),
     }
 }
 
@@ -113,6 +116,28 @@ fn bench_batch(c: &mut Criterion) {
                 })
             },
         );
+        if engine == Engine::Fast {
+            let mut rngs: Vec<ChaCha8Rng> = (0..episodes as u64)
+                .map(ChaCha8Rng::seed_from_u64)
+                .collect();
+            let batch0 = BatchState::from_states(&states0).unwrap();
+            let mut batch = batch0.clone();
+            let mut sim = BatchSimulator::new(ModelParams::default()).unwrap();
+            let mut k = 0u32;
+            g.bench_function(
+                BenchmarkId::new(format!("{episodes}x(2x5)"), format!("{lay}/batch")),
+                |b| {
+                    b.iter(|| {
+                        k += 1;
+                        if k.is_multiple_of(RESET) {
+                            batch.clone_from(&batch0);
+                        }
+                        sim.step(black_box(&mut batch), black_box(&u), &mut rngs)
+                            .unwrap()
+                    })
+                },
+            );
+        }
     }
     g.finish();
 }

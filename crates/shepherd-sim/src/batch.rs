@@ -14,14 +14,15 @@
 //! (`w0, w1, w2`, in that order; targets in index order) and turns them into two normals by
 //! Box–Muller ([`sample_normals`]):
 //! - `u = 1 − j·2^−52 ∈ [2^−52, 1]` with `j` the top 52 bits of `w0 | w1 << 32`;
-//! - `θ = q·π/2 + ((f + ½)·2^−30 − ½)·π/2` with `q = w2 >> 30`, `f = w2 mod 2^30` (an angle on
-//!   a lattice of `2^32` points, offset half a step from the axes);
+//! - `θ = 4φ`, `φ = ((w2 + ½)·2^−32 − ½)·π/2` (an angle uniform on a lattice of `2^32` points
+//!   of `(−π, π)`, offset half a step from `±π`);
 //! - `(N_x, N_y) = √(−2 ln u)·(cos θ, sin θ)`.
 //!
 //! Accuracy, as documented and tested (`tests/batch.rs`): `ln`, `sin`, `cos` are the crate's
-//! own (range reduction to `[√½, √2)` and an odd `atanh` series; Taylor series of degree 17 and
-//! 16 on `[−π/4, π/4]`), each within a few ulps of `libm`, so every normal is within `1e-14`
-//! (absolute) of the formula evaluated with `libm`. The law: the radius is truncated at
+//! own (`ln`: range reduction to `[√½, √2]` and an odd `atanh` series; `cos θ`, `sin θ`: Taylor
+//! series of degree 16 and 17 for `φ = θ/4 ∈ (−π/4, π/4)`, then the double-angle formulas
+//! twice), each within a few ulps of `libm`, so every normal is within `1e-14` (absolute) of
+//! the formula evaluated with `libm` (measured worst: a few `1e-15`). The law: the radius is truncated at
 //! `√(2·52·ln 2) ≈ 8.49` (probability `2^−52 ≈ 2.2e-16` per pair cut off), and both `u` and `θ`
 //! are discrete (`2^52` resp. `2^32` values); otherwise `N_x, N_y` are exactly independent
 //! standard normals. Moments, a Kolmogorov–Smirnov test against `Φ`, the independence of `x`
@@ -411,10 +412,10 @@ impl BatchSimulator {
         }
         self.prepare(state, controls)?;
         let (m, st) = (state.m, state.stride);
-        let sc = &mut self.scratch;
+        let (a, b) = (&mut self.scratch.a[..m * st], &mut self.scratch.b[..m * st]);
         for (e, rng) in rngs.iter_mut().enumerate() {
             for k in 0..m {
-                (sc.a[k * st + e], sc.b[k * st + e]) = draw(rng);
+                (a[k * st + e], b[k * st + e]) = draw(rng);
             }
         }
         self.finish(state, false);
@@ -502,16 +503,20 @@ impl BatchSimulator {
         for a in [&mut sc.hx, &mut sc.hy] {
             a.resize(n * st, 0.0);
         }
-        // The herders, as `move_herders` (simulator.rs) moves them: the same operations.
-        for e in 0..e_n {
-            for j in 0..n {
-                let i = j * st + e;
-                let mut h = Vec2::new(state.hx[i], state.hy[i]);
+        // The herders, as `move_herders` (simulator.rs) moves them: the same operations, herder
+        // by herder over all episodes (contiguous rows).
+        let (clamp, l) = (p.boundary == Boundary::Clamp, p.l);
+        for j in 0..n {
+            let row = j * st..j * st + e_n;
+            let (hx, hy) = (&state.hx[row.clone()], &state.hy[row.clone()]);
+            let (ox, oy) = (&mut sc.hx[row.clone()], &mut sc.hy[row]);
+            for (e, (((&x, &y), ox), oy)) in hx.iter().zip(hy).zip(ox).zip(oy).enumerate() {
+                let mut h = Vec2::new(x, y);
                 h += bound_speed(p.speed_clamp, controls[e * n + j], p.v_max_h) * p.dt;
-                if p.boundary == Boundary::Clamp {
-                    h = Vec2::new(h.x.clamp(-p.l, p.l), h.y.clamp(-p.l, p.l));
+                if clamp {
+                    h = Vec2::new(h.x.clamp(-l, l), h.y.clamp(-l, l));
                 }
-                (sc.hx[i], sc.hy[i]) = (h.x, h.y);
+                (*ox, *oy) = (h.x, h.y);
             }
         }
         Ok(())
@@ -642,12 +647,10 @@ const COS: [f64; 8] = [
     -1.0 / 87_178_291_200.0,
     1.0 / 20_922_789_888_000.0,
 ];
-/// The angle within a quarter turn: `x = f·K + K0 = ((f + ½)·2^−30 − ½)·π/2`.
-const K_ANGLE: f64 = std::f64::consts::FRAC_PI_2 / 1_073_741_824.0;
+/// A quarter of the angle: `φ = w2·K + K0 = ((w2 + ½)·2^−32 − ½)·π/2 ∈ (−π/4, π/4)` (both
+/// constants rounded once; `θ = 4φ`).
+const K_ANGLE: f64 = std::f64::consts::FRAC_PI_2 / 4_294_967_296.0;
 const K0_ANGLE: f64 = 0.5 * K_ANGLE - std::f64::consts::FRAC_PI_4;
-const Q1: f64 = 1_073_741_824.0;
-const Q2: f64 = 2.0 * Q1;
-const Q3: f64 = 3.0 * Q1;
 
 /// `Σ_i c_i z^i` (at most 16 coefficients) by Estrin's scheme: pairs `c_i + c_{i+1}z`, then
 /// pairs of those with `z²`, `z⁴`, …: a few dependent levels instead of Horner's `len − 1`, so
@@ -775,7 +778,8 @@ impl<V: Lanes> Lanes for Pair<V> {
 }
 
 /// Box–Muller on every lane: `a` holds the 64 random bits of `u` (as `f64` bits), `b` the angle
-/// word `w2` as an `f64` (an integer in `[0, 2^32)`).
+/// word `w2` as an `f64` (an integer in `[0, 2^32)`). Only multiplies, adds, one division, one
+/// square root and exact bit operations, in one order: the same bits on every [`Isa`].
 #[inline(always)]
 unsafe fn normal_v<V: Lanes>(a: V, b: V) -> (V, V) {
     unsafe {
@@ -795,18 +799,18 @@ unsafe fn normal_v<V: Lanes>(a: V, b: V) -> (V, V) {
             .mul(V::splat(LN2_HI))
             .add(ln_m.add(e.mul(V::splat(LN2_LO))));
         let r = ln_u.mul(V::splat(-2.0)).sqrt();
-        // θ = q·π/2 + x, x ∈ (−π/4, π/4).
-        let (q1, q2, q3) = (V::splat(Q1), V::splat(Q2), V::splat(Q3));
-        let zero = V::splat(0.0);
-        let off = b.select_lt(q2, b.select_lt(q1, zero, q1), b.select_lt(q3, q2, q3));
-        let x = b.sub(off).mul(V::splat(K_ANGLE)).add(V::splat(K0_ANGLE));
+        // θ = 4φ, φ = x ∈ (−π/4, π/4): cos and sin of φ by their series, then the double-angle
+        // formulas twice (`cos 2φ = c² − s²`, `sin 2φ = 2cs`).
+        let x = b.mul(V::splat(K_ANGLE)).add(V::splat(K0_ANGLE));
         let x2 = x.mul(x);
         let sn = x.add(x.mul(x2).mul(estrin(x2, &SIN)));
         let cs = one.add(x2.mul(estrin(x2, &COS)));
-        let neg = V::splat(-1.0);
-        let (nsn, ncs) = (sn.mul(neg), cs.mul(neg));
-        let ox = b.select_lt(q2, b.select_lt(q1, cs, nsn), b.select_lt(q3, ncs, sn));
-        let oy = b.select_lt(q2, b.select_lt(q1, sn, cs), b.select_lt(q3, nsn, ncs));
+        let double = |c: V, s: V| {
+            let cs = c.mul(s);
+            (c.mul(c).sub(s.mul(s)), cs.add(cs))
+        };
+        let (c2, s2) = double(cs, sn);
+        let (ox, oy) = double(c2, s2);
         (r.mul(ox), r.mul(oy))
     }
 }

@@ -46,6 +46,8 @@ pub struct Simulator {
     engine: Engine,
     isa: Isa,
     fast: FastScratch,
+    /// [`Engine::Batch`]'s stepper, made on its first step (and again after `set_params`).
+    batch: Option<Box<crate::batch::BatchSimulator>>,
 }
 
 /// How [`Simulator`] evaluates the herder → target repulsion. Not part of [`ModelParams`]: both
@@ -93,6 +95,14 @@ pub enum Engine {
     Exact,
     /// The logistic kernel with the crate's own `exp`, vectorised across targets and episodes.
     Fast,
+    /// The structure-of-arrays engine of [`crate::batch`] (vectorised across episodes, the fast
+    /// kernel, its own vectorised Box–Muller sampler): the same model, **other random numbers**
+    /// than the two engines above (the same seed gives another sample of the same law). Through
+    /// `Simulator` each call converts the states to a [`crate::batch::BatchState`] and back (for
+    /// statistical checks of whole protocols; for speed use [`crate::batch::BatchSimulator`]
+    /// directly). Every pair is summed, so [`InteractionEval::Cutoff`](crate::InteractionEval),
+    /// and `Auto` above its threshold, are refused by `step` with a typed error.
+    Batch,
 }
 
 impl Simulator {
@@ -105,6 +115,7 @@ impl Simulator {
             engine: Engine::Exact,
             isa: Isa::detected(),
             fast: FastScratch::default(),
+            batch: None,
         })
     }
 
@@ -148,6 +159,7 @@ impl Simulator {
     pub fn set_params(&mut self, params: ModelParams) -> Result<(), SimError> {
         params.validate()?;
         self.params = params;
+        self.batch = None;
         Ok(())
     }
 
@@ -202,7 +214,7 @@ impl Simulator {
                     .iter()
                     .map(|&t| force_on(t, herders, &self.grid, cutoff, beta, lambda)),
             ),
-            (Engine::Fast, Some(rc)) => {
+            (Engine::Fast | Engine::Batch, Some(rc)) => {
                 let s = 2.0 * beta / lambda;
                 out.extend(
                     targets
@@ -210,7 +222,7 @@ impl Simulator {
                         .map(|&t| self.grid.interaction_fast(t, rc, lambda, s)),
                 )
             }
-            (Engine::Fast, None) => {
+            (Engine::Fast | Engine::Batch, None) => {
                 let s = 2.0 * beta / lambda;
                 self.fast.load_targets(targets.iter().copied());
                 self.fast.run_shared(self.isa, herders, lambda, s);
@@ -247,7 +259,50 @@ impl Simulator {
         rng: &mut R,
     ) -> Result<(), SimError> {
         check_step_inputs(state, controls)?;
+        if self.engine == Engine::Batch {
+            return self.step_with_batch_engine(std::slice::from_mut(state), controls, &mut [rng]);
+        }
         self.step_unchecked(state, controls, rng);
+        Ok(())
+    }
+
+    /// [`Engine::Batch`]: the episodes (all of one size, or else one at a time) stepped by
+    /// [`crate::batch::BatchSimulator`], converted to its layout and back.
+    fn step_with_batch_engine<R: Rng>(
+        &mut self,
+        states: &mut [State],
+        controls: &[Vec2],
+        rngs: &mut [R],
+    ) -> Result<(), SimError> {
+        use crate::batch::{BatchSimulator, BatchState};
+        let batch = match &mut self.batch {
+            Some(b) => b,
+            slot => slot.insert(Box::new(BatchSimulator::new(self.params)?)),
+        };
+        let Some(first) = states.first() else {
+            return Ok(());
+        };
+        let shape = (first.num_herders(), first.num_targets());
+        if states
+            .iter()
+            .all(|s| (s.num_herders(), s.num_targets()) == shape)
+        {
+            let mut b = BatchState::from_states(states)?;
+            batch.step(&mut b, controls, rngs)?;
+            return b.write_states(states);
+        }
+        // Mixed sizes: check every episode's batch first (nothing moves on error), then step.
+        let mut packed = Vec::with_capacity(states.len());
+        for s in states.iter() {
+            packed.push(BatchState::from_states(std::slice::from_ref(s))?);
+        }
+        let mut off = 0;
+        for ((s, b), rng) in states.iter_mut().zip(&mut packed).zip(rngs.iter_mut()) {
+            let n = s.num_herders();
+            batch.step(b, &controls[off..off + n], std::slice::from_mut(rng))?;
+            b.write_states(std::slice::from_mut(s))?;
+            off += n;
+        }
         Ok(())
     }
 
@@ -319,6 +374,7 @@ impl Simulator {
                 }
             }
             Engine::Fast => self.step_batch_fast(states, controls, rngs),
+            Engine::Batch => return self.step_with_batch_engine(states, controls, rngs),
         }
         Ok(())
     }
@@ -333,6 +389,7 @@ impl Simulator {
         match self.engine {
             Engine::Exact => self.step_exact(state, controls, rng),
             Engine::Fast => self.step_fast(state, controls, rng),
+            Engine::Batch => unreachable!("Engine::Batch is stepped by step_with_batch_engine"),
         }
     }
 

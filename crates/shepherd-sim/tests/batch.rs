@@ -198,9 +198,7 @@ fn sampler_matches_the_box_muller_formula() {
         let w = words.next_u64();
         let a = words.next_u32();
         let u = 1.0 - (w >> 12) as f64 * 2f64.powi(-52);
-        let (q, f) = ((a >> 30) as f64, (a & 0x3fff_ffff) as f64);
-        let theta = q * std::f64::consts::FRAC_PI_2
-            + ((f + 0.5) * 2f64.powi(-30) - 0.5) * std::f64::consts::FRAC_PI_2;
+        let theta = 4.0 * ((a as f64 + 0.5) * 2f64.powi(-32) - 0.5) * std::f64::consts::FRAC_PI_2;
         let r = (-2.0 * u.ln()).sqrt();
         let (x, y) = (r * theta.cos(), r * theta.sin());
         let err = (x - v.x).abs().max((y - v.y).abs());
@@ -651,4 +649,79 @@ fn errors_are_typed_and_leave_everything_untouched() {
     let (s1, mut r1) = episodes(3, 0, 0, 1.0, 5);
     let mut b1 = BatchState::from_states(&s1).unwrap();
     sim.step(&mut b1, &[], &mut r1).unwrap();
+}
+
+/// `Engine::Batch` through `Simulator`: `step` is the batch engine's step of a batch of one,
+/// `step_batch` (also with episodes of different sizes) is each episode's own batch step, bit
+/// for bit; and the batch engine's refusal of the cell list reaches `step` as a typed error.
+#[test]
+fn engine_batch_through_simulator_is_the_batch_engine() {
+    let p = exact_sum(ModelParams::default());
+    let mut sim = Simulator::new(p).unwrap().with_engine(Engine::Batch);
+    let (states, rngs) = episodes(3, 2, 5, 20.0, 11);
+    let (more, more_rngs) = episodes(2, 3, 7, 20.0, 12);
+    // One at a time through the batch engine, each episode alone.
+    let alone = |states: &[State], rngs: &[ChaCha8Rng], steps: usize| -> Vec<State> {
+        states
+            .iter()
+            .zip(rngs)
+            .map(|(s, r)| {
+                let n = s.num_herders();
+                let mut r = [r.clone()];
+                run_batch(
+                    p,
+                    Isa::detected(),
+                    std::slice::from_ref(s),
+                    &mut r,
+                    steps,
+                    |k| controls_for(1, n, k),
+                )
+                .remove(0)
+            })
+            .collect()
+    };
+    // `step`, episode by episode.
+    let mut via_step = states.clone();
+    let mut r = rngs.clone();
+    for k in 0..20 {
+        for (s, rng) in via_step.iter_mut().zip(&mut r) {
+            sim.step(s, &controls_for(1, 2, k), rng).unwrap();
+        }
+    }
+    assert_eq!(bits(&via_step), bits(&alone(&states, &rngs, 20)));
+    // `step_batch` over mixed sizes: (2, 5) ×3 then (3, 7) ×2.
+    let mut all: Vec<State> = states.iter().chain(&more).cloned().collect();
+    let mut all_rngs: Vec<ChaCha8Rng> = rngs.iter().chain(&more_rngs).cloned().collect();
+    for k in 0..20 {
+        let c: Vec<Vec2> = all
+            .iter()
+            .flat_map(|s| controls_for(1, s.num_herders(), k))
+            .collect();
+        sim.step_batch(&mut all, &c, &mut all_rngs).unwrap();
+    }
+    let mut expected = alone(&states, &rngs, 20);
+    expected.extend(alone(&more, &more_rngs, 20));
+    assert_eq!(bits(&all), bits(&expected));
+    // Uniform sizes go through one batch: the same bits (an episode depends on its own stream).
+    let mut same = states.clone();
+    let mut same_rngs = rngs.clone();
+    for k in 0..20 {
+        let c = controls_for(1, 2, k).repeat(3);
+        sim.step_batch(&mut same, &c, &mut same_rngs).unwrap();
+    }
+    assert_eq!(bits(&same), bits(&alone(&states, &rngs, 20)));
+    // The cell list is refused with a typed error, and nothing moves.
+    let cutoff = ModelParams {
+        interaction: InteractionEval::Cutoff { tolerance: 1e-12 },
+        ..ModelParams::default()
+    };
+    let mut sim = Simulator::new(cutoff).unwrap().with_engine(Engine::Batch);
+    let mut s = states[0].clone();
+    let before = s.bit_pattern();
+    let mut rng = rngs[0].clone();
+    assert!(matches!(
+        sim.step(&mut s, &controls_for(1, 2, 0), &mut rng),
+        Err(SimError::Inconsistent(_))
+    ));
+    assert_eq!(s.bit_pattern(), before);
 }

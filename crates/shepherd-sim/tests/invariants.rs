@@ -28,7 +28,8 @@ fn bits(s: &State) -> Vec<u64> {
 
 const EPS: f64 = f64::EPSILON;
 
-/// The tests that step run with both engines (`Engine::Fast` steps the same model).
+/// The tests that step run with both per-episode engines (`Engine::Fast` steps the same model;
+/// `Engine::Batch` has its own invariant tests in `tests/batch.rs`).
 const ENGINES: [Engine; 2] = [Engine::Exact, Engine::Fast];
 
 proptest! {
@@ -98,7 +99,7 @@ proptest! {
       for engine in ENGINES {
         let pair = |t, h| match engine {
             Engine::Exact => pair_repulsion(t, h, beta, lambda),
-            Engine::Fast => pair_repulsion_fast(t, h, lambda, 2.0 * beta / lambda),
+            Engine::Fast | Engine::Batch => pair_repulsion_fast(t, h, lambda, 2.0 * beta / lambda),
         };
         let f = pair(t, h);
         let d = t - h;
