@@ -96,7 +96,8 @@ fn frozen_behaviour_with_no_learning_is_the_agents_own_policy() {
     let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
     let args = |out: &str, frozen: bool, with_init: bool| {
         let mut a = vec!["train_cooperative", "--herders", "2", "--episodes", "2"];
-        a.extend(["--horizon", "300", "--nw", "10", "--learning-starts", "50000"]);
+        a.extend(["--horizon", "300", "--nw", "10"]);
+        a.extend(["--learning-starts", "50000"]);
         a.extend(["--eval-every", "0", "--exploration-initial", "0"]);
         a.extend(["--exploration-final", "0"]);
         if with_init {
