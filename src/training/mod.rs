@@ -210,6 +210,14 @@ pub struct SelectionArgs {
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub behaviour_switch_margin: f64,
+    /// Learn from Monte Carlo returns instead of bootstrapped targets: each herder's transitions
+    /// are held until the episode ends, then stored with the reward replaced by its discounted
+    /// return-to-go (γ = `--gamma` per decision) and marked terminal, so the regression fits the
+    /// behaviour's own Q-function (with `--behaviour-init-episodes`: one step of policy
+    /// improvement over the frozen network; not in the paper).
+    #[arg(long, default_value_t = false)]
+    #[serde(default)]
+    pub mc_returns: bool,
     /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
     #[arg(long, default_value_t = false)]
     pub save_every_eval: bool,
@@ -844,6 +852,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             .as_ref()
             .filter(|_| ep < args.behaviour_init_episodes);
         let mut behaviour_rng = episode_rng(args.seed, ep | crate::env::stream::BEHAVIOUR);
+        // --mc-returns: each herder's transitions of this episode, stored when it ends.
+        let mut held: Vec<Vec<Transition>> = vec![Vec::new(); cfg.herders];
         let last = loop {
             for (j, (a, o)) in actions.iter_mut().zip(&obs).enumerate() {
                 *a = match (args.sticky.then(|| held_slot(env, j)).flatten(), frozen) {
@@ -876,16 +886,29 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                         own_target_shaping(own, penalty, env.choices(), j, steps)
                     }
                 };
-                agent.observe(Transition {
+                let t = Transition {
                     obs: o.clone(),
                     action: actions[j],
                     reward: (shaped * reward_scale) as f32,
                     next_obs: next_obs[j].clone(),
                     terminated: s.terminated,
                     truncated: s.truncated,
-                })?;
+                };
+                if args.mc_returns {
+                    held[j].push(t);
+                } else {
+                    agent.observe(t)?;
+                }
             }
             let done = s.terminated || s.truncated;
+            if done && args.mc_returns {
+                for herder in held.iter_mut() {
+                    to_monte_carlo(herder, args.gamma);
+                    for t in herder.drain(..) {
+                        agent.observe(t)?;
+                    }
+                }
+            }
             obs = next_obs;
             if done {
                 break s.info;
@@ -1092,6 +1115,17 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     })
 }
 
+/// `--mc-returns`: one herder's transitions of an episode, in order, get their discounted
+/// return-to-go `G_t = r_t + γ·G_{t+1}` as reward and become terminal (no bootstrap).
+fn to_monte_carlo(ts: &mut [Transition], gamma: f64) {
+    let mut g = 0.0f64;
+    for t in ts.iter_mut().rev() {
+        g = f64::from(t.reward) + gamma * g;
+        t.reward = g as f32;
+        (t.terminated, t.truncated) = (true, false);
+    }
+}
+
 /// The `HysteresisSelector` rule on one observation: the held slot while its Q-value is within
 /// `margin`·(max Q − min Q) of the best, else the best slot.
 fn margin_choice(
@@ -1160,4 +1194,26 @@ pub fn cli_main(preset: &[&str]) -> anyhow::Result<()> {
         args.name, args.herders, run.episodes, run.decisions, run.wall_s, run.files
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monte_carlo_returns_are_the_discounted_returns_to_go() {
+        let t = |r: f32, truncated: bool| Transition {
+            obs: vec![0.0],
+            action: 0,
+            reward: r,
+            next_obs: vec![0.0],
+            terminated: false,
+            truncated,
+        };
+        let mut ts = vec![t(1.0, false), t(2.0, false), t(4.0, true)];
+        to_monte_carlo(&mut ts, 0.5);
+        let g: Vec<f32> = ts.iter().map(|t| t.reward).collect();
+        assert_eq!(g, [1.0 + 0.5 * (2.0 + 0.5 * 4.0), 2.0 + 0.5 * 4.0, 4.0]);
+        assert!(ts.iter().all(|t| t.terminated && !t.truncated));
+    }
 }
