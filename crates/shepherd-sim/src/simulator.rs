@@ -50,8 +50,9 @@ pub struct Simulator {
     batch: Option<Box<crate::batch::BatchSimulator>>,
 }
 
-/// How [`Simulator`] evaluates the herder → target repulsion. Not part of [`ModelParams`]: both
-/// engines step the same model, and draw the same random numbers in the same order.
+/// How [`Simulator`] evaluates the herder → target repulsion. Not part of [`ModelParams`]: every
+/// engine steps the same model; `Exact` and `Fast` also draw the same random numbers in the same
+/// order (`Batch` draws its own).
 ///
 /// - [`Engine::Exact`] (the default): the kernel as written, `½(1 − tanh(β(d − λ)/λ))` with the
 ///   system `libm`'s `tanh`, target by target. Its trajectories are the reference (the golden
