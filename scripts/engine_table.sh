@@ -35,9 +35,8 @@ for row in "${rows[@]}"; do
   done
 done
 python3 - "${rows[@]}" <<'PY'
-import json, sys
-import os
-engines = [k for k in ("exact", "fast", "batch")]
+import json, os, sys
+engines = ("exact", "fast", "batch")
 print("| row | episodes | " + " | ".join(f"{k}: success, τ*, CM, wall s" for k in engines) + " |")
 print("|---|---:|" + "---|" * len(engines))
 def fmt(d):

@@ -1135,15 +1135,9 @@ fn margin_choice(
     margin: f64,
 ) -> anyhow::Result<usize> {
     let q = net.forward(obs)?;
-    let best = crate::env::plain_mlp::argmax(&q);
-    let (hi, lo) = q
-        .iter()
-        .fold((f32::NEG_INFINITY, f32::INFINITY), |(h, l), &v| {
-            (h.max(v), l.min(v))
-        });
     Ok(held
-        .filter(|&k| q[k] >= hi - margin as f32 * (hi - lo))
-        .unwrap_or(best))
+        .filter(|&k| crate::env::learned::within_switch_margin(&q, k, margin as f32))
+        .unwrap_or_else(|| crate::env::plain_mlp::argmax(&q)))
 }
 
 /// The slot (in herder `j`'s sensed list) of the target it chose last, if that target is still

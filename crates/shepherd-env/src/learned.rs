@@ -166,6 +166,25 @@ impl HysteresisSelector {
     }
 }
 
+/// The switching-margin test of [`HysteresisSelector`]: whether `q[slot]` is within
+/// `margin`·(max Q − min Q) of the best Q-value (false for a slot beyond `q`).
+///
+/// ```
+/// use shepherd_env::learned::within_switch_margin;
+/// let q = [9.0, 10.0, 0.0];
+/// assert!(within_switch_margin(&q, 0, 0.5)); // 9 ≥ 10 − 0.5·10
+/// assert!(!within_switch_margin(&q, 0, 0.05));
+/// assert!(!within_switch_margin(&q, 3, 1.0));
+/// ```
+pub fn within_switch_margin(q: &[f32], slot: usize, margin: f32) -> bool {
+    let (hi, lo) = q
+        .iter()
+        .fold((f32::NEG_INFINITY, f32::INFINITY), |(h, l), &v| {
+            (h.max(v), l.min(v))
+        });
+    q.get(slot).is_some_and(|&v| v >= hi - margin * (hi - lo))
+}
+
 impl TargetSelector for HysteresisSelector {
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let j = view.herder;
@@ -174,11 +193,6 @@ impl TargetSelector for HysteresisSelector {
         }
         let q = self.mlp.forward_with(view.obs, &mut self.scratch).ok()?;
         let best = plain_mlp::argmax(q);
-        let (hi, lo) = q
-            .iter()
-            .fold((f32::NEG_INFINITY, f32::INFINITY), |(h, l), &v| {
-                (h.max(v), l.min(v))
-            });
         let keep = self.current[j].and_then(|t| {
             let slot = view.visible_targets.iter().position(|&v| v == t)?;
             let outside = view
@@ -186,7 +200,7 @@ impl TargetSelector for HysteresisSelector {
                 .targets
                 .get(t)
                 .is_some_and(|p| p.norm() > view.params.rho_g);
-            (outside && q[slot] >= hi - self.margin * (hi - lo)).then_some(t)
+            (outside && within_switch_margin(q, slot, self.margin)).then_some(t)
         });
         let choice = keep.or_else(|| view.visible_targets.get(best).copied());
         self.current[j] = choice;
