@@ -24,6 +24,7 @@ use crate::resume::{Checkpoints, Resumed, StopSignal};
 pub mod average;
 pub mod conventions;
 pub mod driving;
+pub mod es;
 pub mod recipe;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
@@ -176,7 +177,11 @@ pub struct SelectionArgs {
     /// `--same-target-penalty` falls on each herder whose own target another herder also pursues.
     /// Or cell: each herder's share of the global reward, the targets in its Voronoi cell (the
     /// targets nearer to it than to any other herder; the herders' shares add up to the global
-    /// reward; not in the paper), with the penalty as for sensed.
+    /// reward; not in the paper), with the penalty as for sensed. Or impulse: each herder's
+    /// first-order difference reward (`MultiStep::impulse_rewards`: the change in the global
+    /// reward's rate that its own repulsion causes, noise-free; not in the paper), with the
+    /// penalty as for sensed. Or straggler-impulse: the same with each target weighted by its
+    /// distance outside the goal (`MultiStep::straggler_impulse_rewards`; not in the paper).
     #[arg(long, default_value = "global")]
     pub reward: String,
     /// Evaluate with this many herders (default: the training n).
@@ -810,9 +815,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     // Which per-herder reward feeds the learner: None = the global one.
     let per_herder_reward = match args.reward.as_str() {
         "global" => None,
-        "sensed" => Some(false),
-        "cell" => Some(true),
-        other => anyhow::bail!("unknown --reward '{other}' (global, sensed or cell)"),
+        r @ ("sensed" | "cell" | "impulse" | "straggler-impulse") => Some(r),
+        other => anyhow::bail!(
+            "unknown --reward '{other}' (global, sensed, cell, impulse or straggler-impulse)"
+        ),
     };
     // The frozen behaviour network of --behaviour-init-episodes (it takes raw positions).
     let behaviour = if args.behaviour_init_episodes > 0 {
@@ -877,11 +883,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             for (j, o) in obs.iter().enumerate() {
                 let shaped = match per_herder_reward {
                     None => global,
-                    Some(cell) => {
-                        let own = if cell {
-                            s.cell_rewards[j]
-                        } else {
-                            s.sensed_rewards[j]
+                    Some(kind) => {
+                        let own = match kind {
+                            "cell" => s.cell_rewards[j],
+                            "impulse" => s.impulse_rewards[j],
+                            "straggler-impulse" => s.straggler_impulse_rewards[j],
+                            _ => s.sensed_rewards[j],
                         };
                         own_target_shaping(own, penalty, env.choices(), j, steps)
                     }

@@ -32,4 +32,6 @@ pub mod stream {
     /// The selection trainers' `--behaviour-init-episodes` exploration draws:
     /// `(seed, episode | BEHAVIOUR)`.
     pub const BEHAVIOUR: u64 = (1 << 62) | (1 << 61);
+    /// `es_finetune`'s weight perturbations: `(seed, (iteration · population + k) | PERTURBATION)`.
+    pub const PERTURBATION: u64 = (1 << 63) | (1 << 61);
 }

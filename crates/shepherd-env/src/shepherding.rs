@@ -45,6 +45,20 @@ pub struct MultiStep {
     /// every step of the window, summed over the window. A partition of the global reward: the
     /// herders' values add up to `reward` (up to rounding). Not in the paper.
     pub cell_rewards: Vec<f64>,
+    /// Per herder, its first-order difference reward (not in the paper): at every step of the
+    /// window, `−k5 · c · Δt · Σ_{i outside the goal} T̂_i · f_j(T_i)`, where `f_j` is herder
+    /// `j`'s own repulsion on target `i` before the step (eq. `interaction_kernel`, one pair),
+    /// summed over the window. It is the change in the global reward's rate
+    /// (`−k5 Σ_i T̂_i · v_i`) that herder `j`'s velocity impulse `c f_j Δt` alone causes, i.e.
+    /// the global reward minus the reward had herder `j` been absent, to first order and
+    /// without the noise (the same noise cancels); positive when `j` pushes targets inward.
+    pub impulse_rewards: Vec<f64>,
+    /// [`impulse_rewards`](Self::impulse_rewards) with each target's term weighted by its
+    /// distance outside the goal, `|T_i| − ρ_G`: herder `j`'s first-order difference reward for
+    /// the quadratic penalty `−(k5/2) Σ_i ReLU(|T_i| − ρ_G)²`, which counts a push on a far
+    /// target (a straggler, the one that sets `τ*`) for more than one on a target near the goal.
+    /// Not in the paper.
+    pub straggler_impulse_rewards: Vec<f64>,
     /// All targets stayed in the goal for `N_t` steps (success).
     pub terminated: bool,
     /// The horizon `N_h` ran out first.
@@ -310,7 +324,10 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         let mut reward = 0.0;
         let mut sensed_rewards = vec![0.0; self.cfg.herders];
         let mut cell_rewards = vec![0.0; self.cfg.herders];
+        let mut impulse_rewards = vec![0.0; self.cfg.herders];
+        let mut straggler_impulse_rewards = vec![0.0; self.cfg.herders];
         for _ in 0..self.cfg.selection_window {
+            self.add_impulse_rewards(&mut impulse_rewards, &mut straggler_impulse_rewards);
             reward += self.advance(&choices)?;
             let rho_g = self.sim.params().rho_g;
             for t in &self.state.targets {
@@ -349,10 +366,36 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             reward,
             sensed_rewards,
             cell_rewards,
+            impulse_rewards,
+            straggler_impulse_rewards,
             terminated: self.terminated(),
             truncated: self.needs_reset && !self.terminated(),
             info: self.info(),
         })
+    }
+
+    /// Adds each herder's [`MultiStep::impulse_rewards`] and
+    /// [`MultiStep::straggler_impulse_rewards`] terms for the current (pre-step) state.
+    fn add_impulse_rewards(&self, out: &mut [f64], weighted: &mut [f64]) {
+        let p = self.sim.params();
+        let scale = self.cfg.k5 * p.c * p.dt;
+        for t in &self.state.targets {
+            let r = t.norm();
+            if r <= p.rho_g {
+                continue;
+            }
+            let radial = t / r;
+            for ((o, w), h) in out
+                .iter_mut()
+                .zip(weighted.iter_mut())
+                .zip(&self.state.herders)
+            {
+                let f = shepherd_sim::kernel::pair_repulsion(*t, *h, p.beta, p.lambda);
+                let d = scale * radial.dot(&f);
+                *o -= d;
+                *w -= d * (r - p.rho_g);
+            }
+        }
     }
 
     /// One simulation step with herder `j` pursuing global target `choices[j]` (`None`: idle).

@@ -296,6 +296,58 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The impulse reward is the first-order difference reward: with no speed bound binding,
+    /// it equals `−k5 Σ_{i outside} T̂_i · (v_i − v_i^{−j})`, the global reward's rate with
+    /// every herder minus its rate had herder `j` been absent (moved out of range), the same
+    /// noise in both (one step, `n_w = 1`).
+    #[test]
+    fn impulse_rewards_are_the_counterfactual_rate_difference((n, m, n_hat, m_hat, seed) in sizes(), a in 0usize..100) {
+        let mut cfg = EnvConfig { herders: n, targets: m, n_hat, m_hat, selection_window: 1,
+                                  k5: 0.7, ..Scenario::Cooperative2h5t.config() };
+        cfg.model.c = 1.0; // the impulse c·f·Δt stays far below the speed bound
+        cfg.model.v_max_t = 1e3;
+        cfg.set_disc_radius(12.0);
+        cfg.validate().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let state = State::sample(n, m, &cfg.herder_ic, &cfg.target_ic, &mut rng).unwrap();
+        let mut env = ShepherdingEnv::new(cfg, Still).unwrap();
+        env.reset_to(state.clone(), ChaCha8Rng::seed_from_u64(seed ^ 1)).unwrap();
+        let actions: Vec<usize> = (0..n).map(|j| (a + j) % m_hat).collect();
+        let s = env.step(&actions).unwrap();
+        prop_assert_eq!(s.impulse_rewards.len(), n);
+        let sim = |st: &State| {
+            let mut st = st.clone();
+            let mut sim = shepherd_sim::Simulator::new(cfg.model).unwrap();
+            sim.step(&mut st, &vec![Vec2::zeros(); n], &mut ChaCha8Rng::seed_from_u64(seed ^ 1)).unwrap();
+            st.velocities
+        };
+        let with_all = sim(&state);
+        prop_assert_eq!(&with_all[..], &env.state().velocities[..]);
+        for j in 0..n {
+            let mut absent = state.clone();
+            absent.herders[j] = v(1e9, 1e9);
+            let without = sim(&absent);
+            let want: f64 = state.targets.iter().enumerate()
+                .filter(|(_, t)| t.norm() > cfg.model.rho_g)
+                .map(|(i, t)| -cfg.k5 * (t / t.norm()).dot(&(with_all[i] - without[i])))
+                .sum();
+            let got = s.impulse_rewards[j];
+            prop_assert!((got - want).abs() <= 1e-9 * (1.0 + want.abs()), "herder {}: {} vs {}", j, got, want);
+            // The straggler weighting: each target's term times its distance outside the goal.
+            let rho = cfg.model.rho_g;
+            let want: f64 = state.targets.iter().enumerate()
+                .filter(|(_, t)| t.norm() > rho)
+                .map(|(i, t)| -cfg.k5 * (t.norm() - rho) * (t / t.norm()).dot(&(with_all[i] - without[i])))
+                .sum();
+            let got = s.straggler_impulse_rewards[j];
+            prop_assert!((got - want).abs() <= 1e-9 * (1.0 + want.abs()), "herder {}: {} vs {}", j, got, want);
+        }
+    }
+}
+
 // ---------------------------------------------------------------- window and errors
 
 #[test]
