@@ -128,3 +128,59 @@ fn frozen_behaviour_with_no_learning_is_the_agents_own_policy() {
     assert_eq!(rows("own"), rows("frozen"));
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+/// `--behaviour-selector`: a heuristic acts instead of the network. With the farthest-from-goal
+/// rule, both herders (each sensing all 5 targets) chase the same target at every decision, so
+/// every episode's CM is 0, which the network's own behaviour does not give; refused without
+/// `--behaviour-init-episodes` and for an unknown name.
+#[test]
+fn a_heuristic_behaviour_acts_instead_of_the_network() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-rule-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    std::fs::create_dir_all(&tmp).unwrap();
+    let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+    let args = |out: &str, extra: &[&str]| {
+        let mut a = vec!["train_cooperative", "--herders", "2", "--episodes", "2"];
+        a.extend(["--horizon", "300", "--nw", "10"]);
+        a.extend(["--learning-starts", "50000"]);
+        a.extend(["--eval-every", "0", "--exploration-initial", "0"]);
+        a.extend(["--exploration-final", "0"]);
+        a.extend(extra);
+        let out = tmp.join(out);
+        a.extend(["--out", out.to_str().unwrap()]);
+        SelectionArgs::parse_from(a)
+    };
+    let cms = |out: &str| -> Vec<String> {
+        std::fs::read_to_string(tmp.join(out).join("episodes.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(5).unwrap().to_string())
+            .collect()
+    };
+    let rule = [
+        "--behaviour-init-episodes",
+        "2",
+        "--behaviour-selector",
+        "farthest",
+    ];
+    train_selection(&args("rule", &rule), driver.clone()).unwrap();
+    assert_eq!(cms("rule"), vec!["0.0000", "0.0000"]);
+    train_selection(&args("own", &[]), driver.clone()).unwrap();
+    assert_ne!(cms("own"), cms("rule"));
+    let e = train_selection(&args("alone", &rule[2..]), driver.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("needs --behaviour-init-episodes"), "{e}");
+    let bad = [
+        "--behaviour-init-episodes",
+        "2",
+        "--behaviour-selector",
+        "nosuch",
+    ];
+    let e = train_selection(&args("bad", &bad), driver)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nosuch"), "{e}");
+    std::fs::remove_dir_all(&tmp).ok();
+}

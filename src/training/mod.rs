@@ -215,6 +215,13 @@ pub struct SelectionArgs {
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub behaviour_switch_margin: f64,
+    /// With `--behaviour-init-episodes`: act with this heuristic selector (`validate
+    /// --selector` names, e.g. local-voronoi) instead of the `--init` network, ε-greedy as
+    /// there; the agent learns from its transitions off-policy (learning from a rule's
+    /// demonstrations; not in the paper). `--init` is then optional.
+    #[arg(long)]
+    #[serde(default)]
+    pub behaviour_selector: Option<String>,
     /// Learn from Monte Carlo returns instead of bootstrapped targets: each herder's transitions
     /// are held until the episode ends, then stored with the reward replaced by its discounted
     /// return-to-go (γ = `--gamma` per decision) and marked terminal, so the regression fits the
@@ -820,11 +827,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             "unknown --reward '{other}' (global, sensed, cell, impulse or straggler-impulse)"
         ),
     };
-    // The frozen behaviour network of --behaviour-init-episodes (it takes raw positions).
+    // The frozen behaviour of --behaviour-init-episodes: a network (it takes raw positions) or a
+    // heuristic selector.
     let behaviour = if args.behaviour_init_episodes > 0 {
-        let Some(p) = &args.init else {
-            anyhow::bail!("--behaviour-init-episodes needs --init (the network to act with)");
-        };
         let m = args.behaviour_switch_margin;
         if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
             anyhow::bail!("--behaviour-switch-margin must be in [0, 1], got {m}");
@@ -832,10 +837,24 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         if args.sticky {
             anyhow::bail!("--behaviour-init-episodes and --sticky are two different rules");
         }
-        Some(PlainMlp::from_safetensors_file(p)?.with_input_scale(1.0 / scale)?)
+        match (&args.behaviour_selector, &args.init) {
+            (Some(name), _) => Some(Behaviour::Rule(
+                crate::policy::selectors::SelectorKind::parse(name)?.build(args.seed),
+            )),
+            (None, Some(p)) => Some(Behaviour::Net(
+                PlainMlp::from_safetensors_file(p)?.with_input_scale(1.0 / scale)?,
+            )),
+            (None, None) => anyhow::bail!(
+                "--behaviour-init-episodes needs --init (the network to act with) or --behaviour-selector"
+            ),
+        }
     } else {
+        if args.behaviour_selector.is_some() {
+            anyhow::bail!("--behaviour-selector needs --behaviour-init-episodes");
+        }
         None
     };
+    let mut behaviour = behaviour;
     for ep in state.episodes_done..args.episodes {
         if args
             .max_seconds
@@ -854,22 +873,33 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
             crate::env::stream::ROBUST_TRAINING,
         )?;
         let mut obs = scaled(env.reset_with(episode_rng(args.seed, ep), params)?.0);
-        let frozen = behaviour
-            .as_ref()
+        let mut frozen = behaviour
+            .as_mut()
             .filter(|_| ep < args.behaviour_init_episodes);
         let mut behaviour_rng = episode_rng(args.seed, ep | crate::env::stream::BEHAVIOUR);
         // --mc-returns: each herder's transitions of this episode, stored when it ends.
         let mut held: Vec<Vec<Transition>> = vec![Vec::new(); cfg.herders];
         let last = loop {
             for (j, (a, o)) in actions.iter_mut().zip(&obs).enumerate() {
-                *a = match (args.sticky.then(|| held_slot(env, j)).flatten(), frozen) {
+                *a = match (
+                    args.sticky.then(|| held_slot(env, j)).flatten(),
+                    frozen.as_deref_mut(),
+                ) {
                     (Some(slot), _) => slot,
-                    (None, Some(net)) => {
+                    (None, Some(b)) => {
                         let eps = agent.exploration_rate();
                         if behaviour_rng.random::<f64>() < eps {
                             behaviour_rng.random_range(0..cfg.m_hat)
                         } else {
-                            margin_choice(net, o, held_slot(env, j), args.behaviour_switch_margin)?
+                            match b {
+                                Behaviour::Net(net) => margin_choice(
+                                    net,
+                                    o,
+                                    held_slot(env, j),
+                                    args.behaviour_switch_margin,
+                                )?,
+                                Behaviour::Rule(rule) => rule_choice(rule.as_mut(), env, j),
+                            }
                         }
                     }
                     (None, None) => agent.act(o)?,
@@ -1149,6 +1179,34 @@ fn margin_choice(
 
 /// The slot (in herder `j`'s sensed list) of the target it chose last, if that target is still
 /// sensed and outside the goal region: what the `Sticky` rule keeps.
+/// The acting policy of `--behaviour-init-episodes`.
+enum Behaviour {
+    /// The `--init` network (with the behaviour margin).
+    Net(PlainMlp),
+    /// A heuristic selector (`--behaviour-selector`).
+    Rule(Box<dyn crate::env::TargetSelector>),
+}
+
+/// The sensed slot that `rule` picks for herder `j` in `env`'s current state (slot 0 if it picks
+/// nothing or a target that herder does not sense).
+fn rule_choice<D: DrivingController>(
+    rule: &mut dyn crate::env::TargetSelector,
+    env: &ShepherdingEnv<D>,
+    j: usize,
+) -> usize {
+    let view = crate::env::HerderView {
+        herder: j,
+        state: env.state(),
+        params: env.params(),
+        obs: &env.observations()[j],
+        visible_targets: env.visible_targets(j),
+        visible_herders: env.visible_herders(j),
+    };
+    rule.select(&view)
+        .and_then(|t| env.visible_targets(j).iter().position(|&v| v == t))
+        .unwrap_or(0)
+}
+
 fn held_slot<D: DrivingController>(env: &ShepherdingEnv<D>, j: usize) -> Option<usize> {
     let t = env.choices().get(j).copied().flatten()?;
     let slot = env.visible_targets(j).iter().position(|&v| v == t)?;

@@ -275,6 +275,11 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         &self.visible_targets[j]
     }
 
+    /// Global indices of the other herders herder `j` senses, in observation order.
+    pub fn visible_herders(&self, j: usize) -> &[usize] {
+        &self.visible_herders[j]
+    }
+
     /// Each herder's current choice as a global target index (`None`: none yet); held by
     /// [`step`](Self::step) for the whole selection window.
     pub fn choices(&self) -> &[Option<usize>] {
