@@ -15,7 +15,8 @@
 //!   sensed target (the default for 1h1t); a file's n̂ is read from its shape (2(n̂ + m̂) inputs, m̂ outputs).
 //! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--horizon N_h`, `--ic radius|area`,
 //!   `--threads N`.
-//! - `--json PATH`, `--csv PATH`, `--failures PATH` (the failed episodes' trajectories); a progress bar on stderr and a one-line summary on stdout.
+//! - `--json PATH`, `--csv PATH`, `--failures PATH` (the failed episodes' trajectories),
+//!   `--outside-csv PATH` (targets outside the goal every 100 steps, per episode); a progress bar on stderr and a one-line summary on stdout.
 //! - `--require-success X`, `--require-tau MIN,MAX` and `--require-cm X` turn the run into a check (exit code 3 if missed).
 use std::fs;
 use std::path::PathBuf;
@@ -107,6 +108,11 @@ struct Args {
     /// Write the failed episodes' trajectories (every 100 steps, and the last state) as JSON here.
     #[arg(long)]
     failures: Option<PathBuf>,
+    /// Write, for every episode, the number of targets outside the goal and their mean distance
+    /// beyond it every 100 steps (and at the last state) as CSV here: where an episode's time
+    /// goes (the bulk or the last stragglers).
+    #[arg(long)]
+    outside_csv: Option<PathBuf>,
     /// Fail (exit 3) if the success rate is below this.
     #[arg(long)]
     require_success: Option<f64>,
@@ -183,7 +189,7 @@ fn run() -> Result<()> {
         bail!("--require-tau takes MIN,MAX (two numbers), got {r:?}");
     }
     // Output paths are checked before the run, not after it.
-    for p in [&args.json, &args.csv, &args.failures]
+    for p in [&args.json, &args.csv, &args.failures, &args.outside_csv]
         .into_iter()
         .flatten()
     {
@@ -289,8 +295,8 @@ fn run() -> Result<()> {
         seed: args.seed,
         robust: args.robust.then_some(0.1),
         threads: args.threads,
-        capture_every: args.failures.is_some().then_some(100),
-        capture_episodes: if args.failures.is_some() {
+        capture_every: (args.failures.is_some() || args.outside_csv.is_some()).then_some(100),
+        capture_episodes: if args.failures.is_some() || args.outside_csv.is_some() {
             args.episodes
         } else {
             0
@@ -401,6 +407,31 @@ fn run() -> Result<()> {
                 r.cm.map_or(String::new(), |c| format!("{c:.4}")),
                 r.steps
             );
+        }
+        fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if let Some(p) = &args.outside_csv {
+        let rho_g = cfg.model.rho_g;
+        let mut s = String::from("episode,step,outside,mean_excess\n");
+        for r in &summary.records {
+            let Some(t) = &r.trajectory else { continue };
+            for (step, targets) in t.steps.iter().zip(&t.targets) {
+                let excess: Vec<f64> = targets
+                    .iter()
+                    .map(|p| p[0].hypot(p[1]) - rho_g)
+                    .filter(|&e| e > 0.0)
+                    .collect();
+                let mean = if excess.is_empty() {
+                    0.0
+                } else {
+                    excess.iter().sum::<f64>() / excess.len() as f64
+                };
+                s.push_str(&format!(
+                    "{},{step},{},{mean:.3}\n",
+                    r.episode,
+                    excess.len()
+                ));
+            }
         }
         fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
     }
