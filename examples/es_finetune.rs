@@ -119,6 +119,16 @@ struct RunJson<'a> {
     wall_s: f64,
 }
 
+/// The best evaluation: highest success, then fewest steps; the earliest among equals.
+fn best_eval(evals: &[Eval]) -> Option<&Eval> {
+    evals
+        .iter()
+        .fold(None, |best: Option<&Eval>, e| match best {
+            Some(b) if (e.success, -e.mean_steps) <= (b.success, -b.mean_steps) => Some(b),
+            _ => Some(e),
+        })
+}
+
 fn main() {
     shepherd_rl::cli::exit_on_error(run());
 }
@@ -215,15 +225,6 @@ fn run() -> Result<()> {
         let wall_s = start.elapsed().as_secs_f64();
         let bytes = shepherd_rl::training::safetensors_bytes(net)?;
         write_atomic(&args.out.join(names(it)), &bytes)?;
-        let best_before = evals
-            .iter()
-            .map(|e| (e.success, -e.mean_steps))
-            .fold(None, |b: Option<(f64, f64)>, x| {
-                Some(b.map_or(x, |b| if x > b { x } else { b }))
-            });
-        if best_before.is_none_or(|b| (success, -steps) > b) {
-            write_atomic(&args.out.join("best.safetensors"), &bytes)?;
-        }
         evals.push(Eval {
             iteration: it,
             file: names(it),
@@ -235,11 +236,10 @@ fn run() -> Result<()> {
         eprintln!(
             "eval after {it} iterations: success {success:.2}, mean steps to settle {steps:.0}"
         );
-        let best = evals.iter().max_by(|a, b| {
-            (a.success, -a.mean_steps)
-                .partial_cmp(&(b.success, -b.mean_steps))
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
+        let best = best_eval(evals);
+        if best.is_some_and(|b| b.iteration == it) {
+            write_atomic(&args.out.join("best.safetensors"), &bytes)?;
+        }
         let run = RunJson {
             what: "evolution-strategies fine-tune (examples/es_finetune.rs; not the paper's method)",
             provenance: &provenance,

@@ -290,17 +290,15 @@ fn run() -> Result<()> {
         }
         name => Selector::Heuristic(SelectorKind::parse(name)?),
     };
+    // Trajectories are kept (every 100 steps) for --failures and --outside-csv.
+    let capture = args.failures.is_some() || args.outside_csv.is_some();
     let vcfg = ValidationConfig {
         episodes: args.episodes,
         seed: args.seed,
         robust: args.robust.then_some(0.1),
         threads: args.threads,
-        capture_every: (args.failures.is_some() || args.outside_csv.is_some()).then_some(100),
-        capture_episodes: if args.failures.is_some() || args.outside_csv.is_some() {
-            args.episodes
-        } else {
-            0
-        },
+        capture_every: capture.then_some(100),
+        capture_episodes: if capture { args.episodes } else { 0 },
         engine: shepherd_rl::cli::parse_engine(&args.engine)?,
     };
     let bar = ProgressBar::new(args.episodes);

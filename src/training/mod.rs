@@ -822,7 +822,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
     // Which per-herder reward feeds the learner: None = the global one.
     let per_herder_reward = match args.reward.as_str() {
         "global" => None,
-        r @ ("sensed" | "cell" | "impulse" | "straggler-impulse") => Some(r),
+        "sensed" => Some(OwnReward::Sensed),
+        "cell" => Some(OwnReward::Cell),
+        "impulse" => Some(OwnReward::Impulse),
+        "straggler-impulse" => Some(OwnReward::StragglerImpulse),
         other => anyhow::bail!(
             "unknown --reward '{other}' (global, sensed, cell, impulse or straggler-impulse)"
         ),
@@ -915,10 +918,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                     None => global,
                     Some(kind) => {
                         let own = match kind {
-                            "cell" => s.cell_rewards[j],
-                            "impulse" => s.impulse_rewards[j],
-                            "straggler-impulse" => s.straggler_impulse_rewards[j],
-                            _ => s.sensed_rewards[j],
+                            OwnReward::Sensed => s.sensed_rewards[j],
+                            OwnReward::Cell => s.cell_rewards[j],
+                            OwnReward::Impulse => s.impulse_rewards[j],
+                            OwnReward::StragglerImpulse => s.straggler_impulse_rewards[j],
                         };
                         own_target_shaping(own, penalty, env.choices(), j, steps)
                     }
@@ -1179,6 +1182,15 @@ fn margin_choice(
 
 /// The slot (in herder `j`'s sensed list) of the target it chose last, if that target is still
 /// sensed and outside the goal region: what the `Sticky` rule keeps.
+/// Which per-herder reward of [`MultiStep`](crate::env::MultiStep) `--reward` feeds the learner.
+#[derive(Debug, Clone, Copy)]
+enum OwnReward {
+    Sensed,
+    Cell,
+    Impulse,
+    StragglerImpulse,
+}
+
 /// The acting policy of `--behaviour-init-episodes`.
 enum Behaviour {
     /// The `--init` network (with the behaviour margin).
