@@ -25,6 +25,7 @@ pub mod average;
 pub mod conventions;
 pub mod driving;
 pub mod es;
+pub mod imitation;
 pub mod recipe;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.

@@ -34,4 +34,7 @@ pub mod stream {
     pub const BEHAVIOUR: u64 = (1 << 62) | (1 << 61);
     /// `es_finetune`'s weight perturbations: `(seed, (iteration · population + k) | PERTURBATION)`.
     pub const PERTURBATION: u64 = (1 << 63) | (1 << 61);
+    /// `imitate`'s data-collection episodes: `(seed, (round · E + e) | IMITATION)` per scenario
+    /// (the scenario's index in bits 56..60).
+    pub const IMITATION: u64 = (1 << 63) | (1 << 62);
 }

@@ -1,0 +1,274 @@
+//! Trains a selection network to choose as a local rule does, by DAgger (issue 14; not the
+//! paper's method, an option): `shepherd_rl::training::imitation`.
+//!
+//! ```text
+//! cargo run --release --example imitate -- --out runs/imitate-1 --threads 2
+//! cargo run --release --example validate -- --scenario 10h100t --sensing own-outside-goal \
+//!     --selector runs/imitate-1/imitation.safetensors --episodes 100
+//! ```
+//!
+//! Writes `<out>/round<R>.safetensors` after every round, `<out>/imitation.safetensors` (the
+//! last round's network), `<out>/rounds.csv` and `<out>/run.json` (config, provenance, every
+//! round's report and the held-out evaluation, wall time); every file atomically.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use shepherd_rl::dqn::checkpoint::write_atomic;
+use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing};
+use shepherd_rl::mlp::PlainMlp;
+use shepherd_rl::training::es::episode_cost;
+use shepherd_rl::training::imitation::{
+    ImitationConfig, ImitationRound, ImitationScenario, imitate,
+};
+
+#[derive(Parser, Debug)]
+#[command(about = "DAgger imitation of a local selection rule by a selection network (issue 14)")]
+struct Args {
+    /// Driving network (default: the shipped one).
+    #[arg(long)]
+    driver: Option<PathBuf>,
+    /// The rule imitated (validate --selector names; the local ones use only what is sensed).
+    #[arg(long, default_value = "local-voronoi")]
+    teacher: String,
+    #[arg(long, default_value_t = 10)]
+    herders: usize,
+    #[arg(long, default_value_t = 100)]
+    targets: usize,
+    /// Initial disc radii of the recorded episodes, one scenario each (10h100t's: 60).
+    #[arg(long, value_delimiter = ',', default_value = "60")]
+    ic_radii: Vec<f64>,
+    /// Horizon N_h of the recorded episodes.
+    #[arg(long, default_value_t = 20_000)]
+    horizon: u64,
+    /// Which targets a herder senses (validate --sensing).
+    #[arg(long, default_value = "own-outside-goal")]
+    sensing: String,
+    /// Also record 2h5t episodes (the paper's sensing) each round, this many.
+    #[arg(long, default_value_t = 0)]
+    episodes_2h5t: u64,
+    /// Episodes recorded per round and disc radius.
+    #[arg(long, default_value_t = 8)]
+    episodes_per_round: u64,
+    /// Record every this many steps.
+    #[arg(long, default_value_t = 10)]
+    record_every: u64,
+    /// DAgger rounds (round 0: the teacher acts).
+    #[arg(long, default_value_t = 4)]
+    rounds: u32,
+    /// Passes over all data after each round.
+    #[arg(long, default_value_t = 4)]
+    epochs: u32,
+    #[arg(long, default_value_t = 512)]
+    batch_size: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    learning_rate: f64,
+    #[arg(long, value_delimiter = ',', default_value = "512,256")]
+    hidden: Vec<usize>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// Held-out evaluation after every round: episodes of the first scenario (0: none).
+    #[arg(long, default_value_t = 10)]
+    eval_episodes: u64,
+    #[arg(long, default_value_t = 1_000_000)]
+    eval_seed: u64,
+    #[command(flatten)]
+    model: shepherd_rl::model_args::ModelArgs,
+    #[arg(long)]
+    out: PathBuf,
+    /// Overwrite a non-empty --out.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Serialize, Clone)]
+struct Eval {
+    round: u32,
+    mean_steps: f64,
+    success: f64,
+}
+
+#[derive(Serialize)]
+struct RunJson<'a> {
+    what: &'static str,
+    provenance: &'a shepherd_rl::provenance::Provenance,
+    command: String,
+    driver: String,
+    config: &'a ImitationConfig,
+    rounds: &'a [ImitationRound],
+    evals: &'a [Eval],
+    eval_seed: u64,
+    eval_episodes: u64,
+    wall_s: f64,
+}
+
+fn main() {
+    shepherd_rl::cli::exit_on_error(run());
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
+    let provenance = shepherd_rl::provenance::Provenance::capture();
+    let drv = match &args.driver {
+        Some(p) => PlainMlp::from_safetensors_file(p)
+            .with_context(|| format!("loading --driver {}", p.display()))?,
+        None => shepherd_rl::policy::pretrained::driving_network()?,
+    };
+    let mut base = Scenario::Large10h100t.config();
+    base.model = args.model.apply(base.model)?;
+    base.herders = args.herders;
+    base.targets = args.targets;
+    base.horizon = args.horizon;
+    base.sensing = Sensing::parse(&args.sensing)?;
+    let mut scenarios: Vec<ImitationScenario> = args
+        .ic_radii
+        .iter()
+        .map(|&r| {
+            let mut env = base;
+            env.set_disc_radius(r);
+            ImitationScenario {
+                env,
+                episodes_per_round: args.episodes_per_round,
+                record_every: args.record_every,
+            }
+        })
+        .collect();
+    if args.episodes_2h5t > 0 {
+        let mut env = Scenario::Cooperative2h5t.config();
+        env.model = base.model;
+        scenarios.push(ImitationScenario {
+            env,
+            episodes_per_round: args.episodes_2h5t,
+            record_every: 2,
+        });
+    }
+    let cfg = ImitationConfig {
+        scenarios,
+        teacher: args.teacher.clone(),
+        rounds: args.rounds,
+        epochs: args.epochs,
+        batch_size: args.batch_size,
+        learning_rate: args.learning_rate,
+        hidden: args.hidden.clone(),
+        seed: args.seed,
+        threads: args.threads,
+    };
+    cfg.validate()?;
+    let driver = MlpDriver::new(drv, base.model.v_max_h)?;
+    let eval_env = EnvConfig {
+        selection_window: 1,
+        ..cfg.scenarios[0].env
+    };
+    let eval_pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.max(1))
+        .build()?;
+    let evaluate = |net: &PlainMlp| -> Result<(f64, f64)> {
+        use rayon::prelude::*;
+        let per: Vec<(f64, f64)> = eval_pool.install(|| {
+            (0..args.eval_episodes)
+                .into_par_iter()
+                .map(|i| episode_cost(net, &eval_env, 0.0, &driver, args.eval_seed, i, 1))
+                .collect::<Result<_>>()
+        })?;
+        let n = per.len().max(1) as f64;
+        Ok((
+            per.iter().map(|p| p.0).sum::<f64>() / n,
+            per.iter().map(|p| p.1).sum::<f64>() / n,
+        ))
+    };
+    let start = Instant::now();
+    let mut rounds: Vec<ImitationRound> = Vec::new();
+    let mut evals: Vec<Eval> = Vec::new();
+    let mut csv = String::from(
+        "round,recorded,total,agreement,loss,train_accuracy,eval_mean_steps,eval_success,wall_s\n",
+    );
+    let bar = ProgressBar::new(u64::from(args.rounds));
+    bar.set_style(ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {pos}/{len} rounds ({eta} left) {msg}",
+    )?);
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    imitate(&cfg, &driver, |r, net| {
+        let bytes = shepherd_rl::training::safetensors_bytes(net)?;
+        write_atomic(
+            &args.out.join(format!("round{}.safetensors", r.round)),
+            &bytes,
+        )?;
+        write_atomic(&args.out.join("imitation.safetensors"), &bytes)?;
+        let (steps, success) = if args.eval_episodes > 0 {
+            evaluate(net)?
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        if args.eval_episodes > 0 {
+            evals.push(Eval {
+                round: r.round,
+                mean_steps: steps,
+                success,
+            });
+        }
+        let wall_s = start.elapsed().as_secs_f64();
+        csv.push_str(&format!(
+            "{},{},{},{},{:.5},{:.4},{:.1},{:.3},{:.1}\n",
+            r.round,
+            r.recorded,
+            r.total,
+            r.agreement.map_or(String::new(), |a| format!("{a:.4}")),
+            r.loss,
+            r.train_accuracy,
+            steps,
+            success,
+            wall_s
+        ));
+        write_atomic(&args.out.join("rounds.csv"), csv.as_bytes())?;
+        rounds.push(r.clone());
+        bar.suspend(|| {
+            eprintln!(
+                "round {}: {} decisions recorded ({} in all), agreement {}, loss {:.4}, train accuracy {:.3}, episode steps {:?}, eval success {success:.2}, mean steps {steps:.0}",
+                r.round,
+                r.recorded,
+                r.total,
+                r.agreement.map_or("–".into(), |a| format!("{a:.3}")),
+                r.loss,
+                r.train_accuracy,
+                r.episode_steps
+            )
+        });
+        let run = RunJson {
+            what: "DAgger imitation of a local selection rule (examples/imitate.rs; not the paper's method)",
+            provenance: &provenance,
+            command: command.clone(),
+            driver: args
+                .driver
+                .as_ref()
+                .map_or("shipped driving network".into(), |p| {
+                    p.display().to_string()
+                }),
+            config: &cfg,
+            rounds: &rounds,
+            evals: &evals,
+            eval_seed: args.eval_seed,
+            eval_episodes: args.eval_episodes,
+            wall_s,
+        };
+        write_atomic(
+            &args.out.join("run.json"),
+            serde_json::to_string_pretty(&run)?.as_bytes(),
+        )?;
+        bar.inc(1);
+        Ok(true)
+    })?;
+    bar.finish();
+    eprintln!(
+        "done in {:.0} s -> {}",
+        start.elapsed().as_secs_f64(),
+        args.out.join("imitation.safetensors").display()
+    );
+    Ok(())
+}
