@@ -19,7 +19,7 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
-use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing};
+use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing, TargetOrder};
 use shepherd_rl::mlp::PlainMlp;
 use shepherd_rl::training::es::episode_cost;
 use shepherd_rl::training::imitation::{
@@ -48,6 +48,9 @@ struct Args {
     /// Which targets a herder senses (validate --sensing).
     #[arg(long, default_value = "own-outside-goal")]
     sensing: String,
+    /// In which order the sensed targets are listed (validate --target-order).
+    #[arg(long, default_value = "index")]
+    target_order: String,
     /// Also record 2h5t episodes (the paper's sensing) each round, this many.
     #[arg(long, default_value_t = 0)]
     episodes_2h5t: u64,
@@ -69,15 +72,25 @@ struct Args {
     learning_rate: f64,
     #[arg(long, value_delimiter = ',', default_value = "512,256")]
     hidden: Vec<usize>,
+    /// Observations are scaled by this for training (folded into the first layer after).
+    #[arg(long, default_value_t = 1.0 / 60.0)]
+    input_scale: f32,
+    /// Extra passes over all data after the last round, at a tenth of the learning rate.
+    #[arg(long, default_value_t = 0)]
+    final_epochs: u32,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[arg(long, default_value_t = 1)]
     threads: usize,
-    /// Held-out evaluation after every round: episodes of the first scenario (0: none).
+    /// Held-out evaluation after every round: episodes of --herders x --targets from a disc of
+    /// --eval-ic-radius, with --sensing and --target-order (0: none).
     #[arg(long, default_value_t = 10)]
     eval_episodes: u64,
     #[arg(long, default_value_t = 1_000_000)]
     eval_seed: u64,
+    /// Disc radius of the held-out evaluation (10h100t's: 60).
+    #[arg(long, default_value_t = 60.0)]
+    eval_ic_radius: f64,
     #[command(flatten)]
     model: shepherd_rl::model_args::ModelArgs,
     #[arg(long)]
@@ -85,6 +98,13 @@ struct Args {
     /// Overwrite a non-empty --out.
     #[arg(long)]
     force: bool,
+    /// Also write the last network and its sidecar as `<ship-to>/<name>.safetensors` and
+    /// `<ship-to>/<name>.json` (needs the shipped driver, whose sidecar is embedded).
+    #[arg(long)]
+    ship_to: Option<PathBuf>,
+    /// File name for --ship-to.
+    #[arg(long, default_value = "large_scale")]
+    name: String,
 }
 
 #[derive(Serialize, Clone)]
@@ -103,6 +123,7 @@ struct RunJson<'a> {
     config: &'a ImitationConfig,
     rounds: &'a [ImitationRound],
     evals: &'a [Eval],
+    eval_config: &'a EnvConfig,
     eval_seed: u64,
     eval_episodes: u64,
     wall_s: f64,
@@ -114,6 +135,11 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
+    if args.ship_to.is_some() && args.driver.is_some() {
+        anyhow::bail!(
+            "--ship-to needs the shipped driver (its sidecar completes the chain to random initialisation); drop --driver"
+        );
+    }
     shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
     let provenance = shepherd_rl::provenance::Provenance::capture();
     let drv = match &args.driver {
@@ -127,6 +153,7 @@ fn run() -> Result<()> {
     base.targets = args.targets;
     base.horizon = args.horizon;
     base.sensing = Sensing::parse(&args.sensing)?;
+    base.target_order = TargetOrder::parse(&args.target_order)?;
     let mut scenarios: Vec<ImitationScenario> = args
         .ic_radii
         .iter()
@@ -143,6 +170,7 @@ fn run() -> Result<()> {
     if args.episodes_2h5t > 0 {
         let mut env = Scenario::Cooperative2h5t.config();
         env.model = base.model;
+        env.target_order = base.target_order;
         scenarios.push(ImitationScenario {
             env,
             episodes_per_round: args.episodes_2h5t,
@@ -157,15 +185,19 @@ fn run() -> Result<()> {
         batch_size: args.batch_size,
         learning_rate: args.learning_rate,
         hidden: args.hidden.clone(),
+        input_scale: args.input_scale,
+        final_epochs: args.final_epochs,
         seed: args.seed,
         threads: args.threads,
     };
     cfg.validate()?;
     let driver = MlpDriver::new(drv, base.model.v_max_h)?;
-    let eval_env = EnvConfig {
+    let mut eval_env = EnvConfig {
         selection_window: 1,
-        ..cfg.scenarios[0].env
+        ..base
     };
+    eval_env.set_disc_radius(args.eval_ic_radius);
+    eval_env.validate()?;
     let eval_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.max(1))
         .build()?;
@@ -253,6 +285,7 @@ fn run() -> Result<()> {
             config: &cfg,
             rounds: &rounds,
             evals: &evals,
+            eval_config: &eval_env,
             eval_seed: args.eval_seed,
             eval_episodes: args.eval_episodes,
             wall_s,
@@ -265,6 +298,42 @@ fn run() -> Result<()> {
         Ok(true)
     })?;
     bar.finish();
+    if let Some(dir) = &args.ship_to {
+        let net = PlainMlp::from_safetensors_file(args.out.join("imitation.safetensors"))?;
+        let driving: serde_json::Value = serde_json::from_str(
+            shepherd_rl::policy::pretrained::sidecar("driving")
+                .context("the shipped driving network has no sidecar")?,
+        )?;
+        let sidecar = serde_json::json!({
+            "what": "DAgger imitation of the local Voronoi rule by a selection network (examples/imitate.rs; not the paper's method: an option for large scale)",
+            "provenance": &provenance,
+            "shape": net.shape(),
+            "inputs": format!("the paper's cooperative observation (5 sensed targets, own position, nearest other herder; absolute coordinates, goal at the origin), sensed with --sensing {} --target-order {}", args.sensing, args.target_order),
+            "seed": args.seed,
+            "episodes": cfg.scenarios.iter().map(|s| s.episodes_per_round * u64::from(rounds.len() as u32)).sum::<u64>(),
+            "config": &cfg,
+            "rounds": &rounds,
+            "evals": &evals,
+            "eval_config": &eval_env,
+            "eval_seed": args.eval_seed,
+            "wall_s": start.elapsed().as_secs_f64(),
+            "initialisation": format!("PlainMlp::seeded_uniform({:?}, {})", cfg.shape(), cfg.seed),
+            "sidecars": { "driving.json": driving },
+        });
+        std::fs::create_dir_all(dir)?;
+        write_atomic(
+            &dir.join(format!("{}.safetensors", args.name)),
+            &shepherd_rl::training::safetensors_bytes(&net)?,
+        )?;
+        write_atomic(
+            &dir.join(format!("{}.json", args.name)),
+            serde_json::to_string_pretty(&sidecar)?.as_bytes(),
+        )?;
+        eprintln!(
+            "shipped -> {}",
+            dir.join(format!("{}.safetensors", args.name)).display()
+        );
+    }
     eprintln!(
         "done in {:.0} s -> {}",
         start.elapsed().as_secs_f64(),

@@ -15,7 +15,8 @@
 //! each herder sensing its 5 nearest targets and its nearest other herder; `--large-episodes`
 //! episodes per policy): the shipped cooperative pair with the paper's sensing and with the
 //! outside-goal sensing option and with the own-outside-goal sensing plus sticky targets, the
-//! local Voronoi rule (local information only) with the shipped
+//! shipped large-scale network (trained by imitation of the local Voronoi rule; own-outside-goal
+//! sensing, farthest-first order; not the paper's method), the local Voronoi rule (local information only) with the shipped
 //! driver, and P2P with the local driving rule. Fig. 6 shows each one's first successful episode.
 //! Writes `table.json`, `table.md` and figures (SVG + PNG) into `--out`: `radii_2h5t` (Fig. 5),
 //! `trajectory_1h1t` (Fig. 3's inset), and for each large-scale policy `fig6a_<tag>` (initial
@@ -30,8 +31,8 @@ use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
-    ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, ValidationSummary, episode_rng,
-    validate,
+    ShepherdingEnv, Sticky, TargetOrder, TargetSelector, ValidationConfig, ValidationSummary,
+    episode_rng, validate,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
 use shepherd_rl::policy::{LocalDrivingRule, LocalVoronoi, P2P, pretrained};
@@ -100,6 +101,7 @@ fn run() -> Result<()> {
     let driving = pretrained::driving_network();
     let selection = pretrained::selection_network();
     let cooperative = pretrained::cooperative_network();
+    let large_scale = pretrained::large_scale_network();
     let authors = args.authors.as_ref().map(|d| {
         (
             PlainMlp::from_safetensors_file(d.join("llc_dqn.safetensors")),
@@ -117,12 +119,15 @@ fn run() -> Result<()> {
         fig6: Option<&'static str>,
         /// Which targets each herder senses.
         sensing: Sensing,
+        /// In which order the sensed targets are listed.
+        order: TargetOrder,
     }
     let missing = |e: &dyn std::fmt::Display| e.to_string();
     let mut specs: Vec<Spec> = Vec::new();
     let drv = driving.as_ref().map_err(|e| missing(e));
     let sel = selection.as_ref().map_err(|e| missing(e));
     let coop = cooperative.as_ref().map_err(|e| missing(e));
+    let large = large_scale.as_ref().map_err(|e| missing(e));
     let first = |d: &PlainMlp| -> Make {
         let d = d.clone();
         Box::new(move |_| {
@@ -149,6 +154,7 @@ fn run() -> Result<()> {
         robust: false,
         fig6: None,
         sensing: Sensing::Nearest,
+        order: TargetOrder::Index,
         make: drv.clone().map(&first),
     });
     specs.push(Spec {
@@ -158,6 +164,7 @@ fn run() -> Result<()> {
         robust: false,
         fig6: None,
         sensing: Sensing::Nearest,
+        order: TargetOrder::Index,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -169,6 +176,7 @@ fn run() -> Result<()> {
         robust: false,
         fig6: None,
         sensing: Sensing::Nearest,
+        order: TargetOrder::Index,
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -192,6 +200,7 @@ fn run() -> Result<()> {
             robust,
             fig6: None,
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -204,6 +213,7 @@ fn run() -> Result<()> {
         robust: false,
         fig6: None,
         sensing: Sensing::Nearest,
+        order: TargetOrder::Index,
         make: Ok(Box::new(|_| {
             (
                 Box::new(P2P) as Box<dyn TargetSelector>,
@@ -218,6 +228,7 @@ fn run() -> Result<()> {
         robust: false,
         fig6: None,
         sensing: Sensing::Nearest,
+        order: TargetOrder::Index,
         make: drv.clone().map(|d| {
             let d = d.clone();
             Box::new(move |_: u64| (Box::new(P2P) as Box<dyn TargetSelector>, net_driver(&d)))
@@ -234,6 +245,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: None,
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
@@ -243,6 +255,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: None,
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: hlc
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -254,6 +267,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: None,
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: hlc
                 .clone()
                 .and_then(|s| llc.clone().map(|d| with_sel(s, 2, d))),
@@ -273,6 +287,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: Some("learned"),
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -284,6 +299,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: Some("learned_outside-goal"),
             sensing: Sensing::NearestOutsideGoal,
+            order: TargetOrder::Index,
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -295,6 +311,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: Some("learned_sticky"),
             sensing: Sensing::NearestOwnOutsideGoal,
+            order: TargetOrder::Index,
             make: coop.clone().and_then(|s| {
                 drv.clone().map(|d| -> Make {
                     let s = MlpSelector::new(s.clone(), 2, 5).expect("checked selection network");
@@ -309,12 +326,25 @@ fn run() -> Result<()> {
             }),
         });
         specs.push(Spec {
+            name: "10h100t large-scale network (imitation; options)",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("large-scale"),
+            sensing: Sensing::NearestOwnOutsideGoal,
+            order: TargetOrder::FarthestFromGoalFirst,
+            make: large
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
             name: "10h100t local Voronoi, outside-goal sensing",
             paper: "-",
             scenario: Scenario::Large10h100t,
             robust: false,
             fig6: Some("local-voronoi"),
             sensing: Sensing::NearestOutsideGoal,
+            order: TargetOrder::Index,
             make: drv.clone().map(|d| -> Make {
                 let d = d.clone();
                 Box::new(move |_| {
@@ -332,6 +362,7 @@ fn run() -> Result<()> {
             robust: false,
             fig6: Some("p2p"),
             sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
             make: Ok(Box::new(|_| {
                 (
                     Box::new(P2P) as Box<dyn TargetSelector>,
@@ -346,6 +377,7 @@ fn run() -> Result<()> {
     for spec in &specs {
         let mut cfg: EnvConfig = spec.scenario.config();
         cfg.sensing = spec.sensing;
+        cfg.target_order = spec.order;
         let row = match &spec.make {
             Err(e) => Row {
                 row: spec.name.into(),

@@ -49,8 +49,9 @@ struct Args {
     /// learned, heuristic, or a .safetensors file.
     #[arg(long, default_value = "learned")]
     driver: String,
-    /// learned, independent, first, p2p, farthest, closest, voronoi, random, or a .safetensors file
-    /// (default: first for 1h1t, learned otherwise).
+    /// learned, independent, large-scale (the network trained by imitation for large flocks; not
+    /// the paper's), first, p2p, farthest, closest, voronoi, random, local-farthest,
+    /// local-voronoi, or a .safetensors file (default: first for 1h1t, learned otherwise).
     #[arg(long)]
     selector: Option<String>,
     /// Episodes.
@@ -74,10 +75,12 @@ struct Args {
     /// Initial positions: radius (r ~ U(0, L/2)) or area (area-uniform disc).
     #[arg(long, default_value = "radius")]
     ic: String,
-    /// Which targets each herder senses: nearest (the paper's m̂ nearest) or outside-goal (the m̂
-    /// nearest outside the goal region, topped up from inside; not in the paper).
-    #[arg(long, default_value = "nearest")]
-    sensing: String,
+    /// Which targets each herder senses: nearest (the paper's m̂ nearest), outside-goal (the m̂
+    /// nearest outside the goal region, topped up from inside), own-outside-goal or
+    /// own-farthest-outside-goal (not in the paper). Default: nearest; with `--selector
+    /// large-scale`, own-outside-goal (what that network was trained with).
+    #[arg(long)]
+    sensing: Option<String>,
     /// Keep each herder's target while it is still sensed and outside the goal, re-selecting
     /// only then (a commitment rule; not in the paper, which re-selects every n_w steps).
     #[arg(long, default_value_t = false)]
@@ -88,8 +91,9 @@ struct Args {
     switch_margin: Option<f64>,
     /// Order of the sensed targets in the observation: index (the paper's) or farthest-first
     /// (descending distance from the goal; not in the paper; for networks trained with it).
-    #[arg(long, default_value = "index")]
-    target_order: String,
+    /// Default: index; with `--selector large-scale`, farthest-first.
+    #[arg(long)]
+    target_order: Option<String>,
     /// Simulator engine: exact (the reference trajectories), fast (the vectorised logistic
     /// kernel with the crate's own exp) or batch (the structure-of-arrays engine with its own
     /// normal sampler: other random numbers); fast and batch are not bit-identical, see
@@ -215,8 +219,15 @@ fn run() -> Result<()> {
         cfg.m_hat = cfg.m_hat.min(m.max(1));
     }
     cfg.selection_window = args.nw;
-    cfg.sensing = Sensing::parse(&args.sensing)?;
-    cfg.target_order = TargetOrder::parse(&args.target_order)?;
+    // The large-scale network runs with the sensing and order it was trained with, unless told.
+    let large = args.selector.as_deref() == Some("large-scale");
+    let (sensing, order) = if large {
+        ("own-outside-goal", "farthest-first")
+    } else {
+        ("nearest", "index")
+    };
+    cfg.sensing = Sensing::parse(args.sensing.as_deref().unwrap_or(sensing))?;
+    cfg.target_order = TargetOrder::parse(args.target_order.as_deref().unwrap_or(order))?;
     if let Some(h) = args.horizon {
         cfg.horizon = h;
     }
@@ -281,6 +292,10 @@ fn run() -> Result<()> {
             };
             net_selector(net, &mut cfg)?
         }
+        "large-scale" => net_selector(
+            shepherd_rl::policy::pretrained::large_scale_network()?,
+            &mut cfg,
+        )?,
         "independent" => net_selector(
             shepherd_rl::policy::pretrained::selection_network()?,
             &mut cfg,

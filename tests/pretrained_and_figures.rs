@@ -9,11 +9,13 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         ("driving", vec![6, 128, 64, 25]),
         ("selection", vec![12, 512, 256, 5]),
         ("cooperative", vec![14, 512, 256, 5]),
+        ("large_scale", vec![14, 512, 256, 5]),
     ];
     for name in pretrained::available() {
         let net = match name {
             "driving" => pretrained::driving_network(),
             "selection" => pretrained::selection_network(),
+            "large_scale" => pretrained::large_scale_network(),
             _ => pretrained::cooperative_network(),
         }
         .unwrap();
@@ -22,6 +24,24 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         let sidecar: serde_json::Value =
             serde_json::from_str(pretrained::sidecar(name).unwrap()).unwrap();
         let command = sidecar["provenance"]["command"].as_str().unwrap();
+        if name == "large_scale" {
+            // Trained by imitation from random initialisation with the shipped driver, whose
+            // sidecar it carries in full.
+            assert!(command.contains("imitate"), "{name}: {command}");
+            for key in [
+                "provenance",
+                "seed",
+                "episodes",
+                "wall_s",
+                "config",
+                "rounds",
+            ] {
+                assert!(sidecar.get(key).is_some(), "{name}: sidecar lacks '{key}'");
+            }
+            assert!(sidecar["sidecars"].get("driving.json").is_some());
+            assert!(!sidecar["provenance"]["commit"].as_str().unwrap().is_empty());
+            continue;
+        }
         let averaged = command.contains("average_networks");
         assert!(averaged || command.contains("train_"), "{name}: {command}");
         for key in [
@@ -47,13 +67,14 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         }
         assert!(!sidecar["provenance"]["commit"].as_str().unwrap().is_empty());
     }
-    for missing in ["driving", "selection", "cooperative"]
+    for missing in ["driving", "selection", "cooperative", "large_scale"]
         .into_iter()
         .filter(|n| !pretrained::available().contains(n))
     {
         let err = match missing {
             "driving" => pretrained::driving_network(),
             "selection" => pretrained::selection_network(),
+            "large_scale" => pretrained::large_scale_network(),
             _ => pretrained::cooperative_network(),
         }
         .unwrap_err();

@@ -61,6 +61,12 @@ pub struct ImitationConfig {
     pub learning_rate: f64,
     /// Hidden layer widths (the shipped cooperative network: 512, 256).
     pub hidden: Vec<usize>,
+    /// The network is trained on `input_scale ·` observation (positions of order 1), and the
+    /// scale is then folded into its first layer ([`PlainMlp::with_input_scale`]): the network
+    /// written takes raw observations like every other selection network.
+    pub input_scale: f32,
+    /// Extra passes over all the data after the last round, at a tenth of the learning rate.
+    pub final_epochs: u32,
     /// Seed of the episodes, the initial weights and the minibatches.
     pub seed: u64,
     /// Worker threads recording episodes (results do not depend on it).
@@ -83,6 +89,8 @@ impl Default for ImitationConfig {
             batch_size: 512,
             learning_rate: 1e-3,
             hidden: vec![512, 256],
+            input_scale: 1.0 / 60.0,
+            final_epochs: 0,
             seed: 0,
             threads: 1,
         }
@@ -122,8 +130,16 @@ impl ImitationConfig {
         if self.rounds == 0 || self.rounds > 1000 {
             bail!("rounds must be in 1..=1000, got {}", self.rounds);
         }
-        if self.epochs > 10_000 {
-            bail!("epochs must be at most 10000, got {}", self.epochs);
+        if self.epochs > 10_000 || self.final_epochs > 10_000 {
+            bail!(
+                "epochs and final_epochs must be at most 10000, got {} and {}",
+                self.epochs,
+                self.final_epochs
+            );
+        }
+        let sc = self.input_scale;
+        if !(sc.is_finite() && sc > 0.0) {
+            bail!("input_scale must be finite and > 0, got {sc}");
         }
         if self.batch_size == 0 || self.batch_size > 1 << 20 {
             bail!("batch_size must be in 1..=2^20, got {}", self.batch_size);
@@ -359,6 +375,7 @@ fn train_epochs(
     data: &Demonstrations,
     epochs: u32,
     batch: usize,
+    scale: f32,
     rng: &mut ChaCha8Rng,
 ) -> Result<f64> {
     let n = data.len();
@@ -374,7 +391,7 @@ fn train_epochs(
             xb.clear();
             yb.clear();
             for &i in chunk {
-                xb.extend_from_slice(&data.obs[i * d..(i + 1) * d]);
+                xb.extend(data.obs[i * d..(i + 1) * d].iter().map(|&v| v * scale));
                 yb.push(data.labels[i]);
             }
             let x = Tensor::from_slice(&xb).reshape([chunk.len() as i64, d as i64]);
@@ -415,6 +432,7 @@ pub fn imitate(
     cfg.validate()?;
     tch::set_num_threads(1);
     let shape = cfg.shape();
+    // The network on scaled inputs (trained) and `net`, the same on raw observations.
     let init = PlainMlp::seeded_uniform(&shape, cfg.seed)?;
     let mut params = to_tensors(&init);
     let mut adam = Adam::new(&params, cfg.learning_rate);
@@ -454,9 +472,25 @@ pub fn imitate(
             &data,
             cfg.epochs,
             cfg.batch_size,
+            cfg.input_scale,
             &mut rng,
         )?;
-        net = from_tensors(&params, &init)?;
+        let last = round + 1 == cfg.rounds;
+        let loss = if last && cfg.final_epochs > 0 {
+            adam.lr = cfg.learning_rate / 10.0;
+            train_epochs(
+                &mut params,
+                &mut adam,
+                &data,
+                cfg.final_epochs,
+                cfg.batch_size,
+                cfg.input_scale,
+                &mut rng,
+            )?
+        } else {
+            loss
+        };
+        net = from_tensors(&params, &init)?.with_input_scale(cfg.input_scale)?;
         let report = ImitationRound {
             round,
             recorded,

@@ -7,6 +7,7 @@
 //! | `driving` | 6 → 128 → 64 → 25 | `cargo run --release --example train_driving` (two fine-tunes of one network), then their weights averaged by `--example average_networks` |
 //! | `selection` | 12 → 512 → 256 → 5 (n̂ = 1, m̂ = 5) | `cargo run --release --example train_selection` |
 //! | `cooperative` | 14 → 512 → 256 → 5 (n̂ = 2, m̂ = 5) | `cargo run --release --example train_cooperative` (a run, then three fine-tunes), then 33 of their checkpoints averaged by `--example average_networks` |
+//! | `large_scale` | 14 → 512 → 256 → 5 (n̂ = 2, m̂ = 5) | `cargo run --release --example imitate` (DAgger imitation of the local Voronoi rule at 10 herders × 100 targets, with the shipped driver; **not the paper's method**: an option for large scale, run with the own-outside-goal sensing) |
 //!
 //! A network that was not shipped with this build is reported as [`PretrainedError::NotShipped`].
 //!
@@ -74,6 +75,7 @@ fn files(name: &'static str) -> Option<(&'static [u8], &'static str)> {
         "driving" => shipped!(pretrained_driving, "driving"),
         "selection" => shipped!(pretrained_selection, "selection"),
         "cooperative" => shipped!(pretrained_cooperative, "cooperative"),
+        "large_scale" => shipped!(pretrained_large_scale, "large_scale"),
         _ => None,
     }
 }
@@ -85,7 +87,7 @@ fn network(name: &'static str) -> Result<PlainMlp, PretrainedError> {
 
 /// Names of the networks shipped with this build.
 pub fn available() -> Vec<&'static str> {
-    ["driving", "selection", "cooperative"]
+    ["driving", "selection", "cooperative", "large_scale"]
         .into_iter()
         .filter(|n| files(n).is_some())
         .collect()
@@ -97,6 +99,7 @@ pub fn sidecar(name: &str) -> Option<&'static str> {
         "driving" => files("driving"),
         "selection" => files("selection"),
         "cooperative" => files("cooperative"),
+        "large_scale" => files("large_scale"),
         _ => None,
     }
     .map(|(_, json)| json)
@@ -115,6 +118,14 @@ pub fn selection_network() -> Result<PlainMlp, PretrainedError> {
 /// The cooperative selection network (n̂ = 2, m̂ = 5).
 pub fn cooperative_network() -> Result<PlainMlp, PretrainedError> {
     network("cooperative")
+}
+
+/// The large-scale selection network (n̂ = 2, m̂ = 5; not the paper's method): trained by
+/// imitation of the local Voronoi rule at 10 herders × 100 targets
+/// ([`shepherd_env::Sensing::NearestOwnOutsideGoal`]), for large flocks. The paper's 2h5t
+/// results are [`cooperative_network`]'s.
+pub fn large_scale_network() -> Result<PlainMlp, PretrainedError> {
+    network("large_scale")
 }
 
 /// The shipped driving controller for the paper's model (`V_max,H = 5`).
