@@ -30,7 +30,7 @@ use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing};
 use shepherd_rl::mlp::PlainMlp;
-use shepherd_rl::training::es::{EsConfig, EsIteration, episode_cost, es_finetune};
+use shepherd_rl::training::es::{EsConfig, EsIteration, es_finetune, mean_episode_cost};
 
 #[derive(Parser, Debug)]
 #[command(about = "Evolution-strategies fine-tune of a selection network (issue 14)")]
@@ -195,29 +195,16 @@ fn run() -> Result<()> {
     let eval_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.max(1))
         .build()?;
-    let evaluate = |net: &PlainMlp| -> Result<(f64, f64)> {
-        use rayon::prelude::*;
-        let per: Vec<(f64, f64)> = eval_pool.install(|| {
-            (0..args.eval_episodes)
-                .into_par_iter()
-                .map(|i| {
-                    episode_cost(
-                        net,
-                        &eval_env,
-                        args.switch_margin,
-                        &driver,
-                        args.eval_seed,
-                        i,
-                        1,
-                    )
-                })
-                .collect::<Result<_>>()
-        })?;
-        let n = per.len() as f64;
-        Ok((
-            per.iter().map(|p| p.0).sum::<f64>() / n,
-            per.iter().map(|p| p.1).sum::<f64>() / n,
-        ))
+    let evaluate = |net: &PlainMlp| {
+        mean_episode_cost(
+            &eval_pool,
+            net,
+            &eval_env,
+            args.switch_margin,
+            &driver,
+            args.eval_seed,
+            args.eval_episodes,
+        )
     };
     let names = |it: u64| format!("es-it{it}.safetensors");
     let mut record = |it: u64, net: &PlainMlp, evals: &mut Vec<Eval>| -> Result<()> {

@@ -21,7 +21,7 @@ use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing, TargetOrder};
 use shepherd_rl::mlp::PlainMlp;
-use shepherd_rl::training::es::episode_cost;
+use shepherd_rl::training::es::mean_episode_cost;
 use shepherd_rl::training::imitation::{
     ImitationConfig, ImitationRound, ImitationScenario, imitate,
 };
@@ -201,19 +201,16 @@ fn run() -> Result<()> {
     let eval_pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.max(1))
         .build()?;
-    let evaluate = |net: &PlainMlp| -> Result<(f64, f64)> {
-        use rayon::prelude::*;
-        let per: Vec<(f64, f64)> = eval_pool.install(|| {
-            (0..args.eval_episodes)
-                .into_par_iter()
-                .map(|i| episode_cost(net, &eval_env, 0.0, &driver, args.eval_seed, i, 1))
-                .collect::<Result<_>>()
-        })?;
-        let n = per.len().max(1) as f64;
-        Ok((
-            per.iter().map(|p| p.0).sum::<f64>() / n,
-            per.iter().map(|p| p.1).sum::<f64>() / n,
-        ))
+    let evaluate = |net: &PlainMlp| {
+        mean_episode_cost(
+            &eval_pool,
+            net,
+            &eval_env,
+            0.0,
+            &driver,
+            args.eval_seed,
+            args.eval_episodes,
+        )
     };
     let start = Instant::now();
     let mut rounds: Vec<ImitationRound> = Vec::new();
@@ -234,17 +231,16 @@ fn run() -> Result<()> {
         )?;
         write_atomic(&args.out.join("imitation.safetensors"), &bytes)?;
         let (steps, success) = if args.eval_episodes > 0 {
-            evaluate(net)?
-        } else {
-            (f64::NAN, f64::NAN)
-        };
-        if args.eval_episodes > 0 {
+            let (steps, success) = evaluate(net)?;
             evals.push(Eval {
                 round: r.round,
                 mean_steps: steps,
                 success,
             });
-        }
+            (steps, success)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
         let wall_s = start.elapsed().as_secs_f64();
         csv.push_str(&format!(
             "{},{},{},{},{:.5},{:.4},{:.1},{:.3},{:.1}\n",
@@ -310,7 +306,7 @@ fn run() -> Result<()> {
             "shape": net.shape(),
             "inputs": format!("the paper's cooperative observation (5 sensed targets, own position, nearest other herder; absolute coordinates, goal at the origin), sensed with --sensing {} --target-order {}", args.sensing, args.target_order),
             "seed": args.seed,
-            "episodes": cfg.scenarios.iter().map(|s| s.episodes_per_round * u64::from(rounds.len() as u32)).sum::<u64>(),
+            "episodes": cfg.scenarios.iter().map(|s| s.episodes_per_round * rounds.len() as u64).sum::<u64>(),
             "config": &cfg,
             "rounds": &rounds,
             "evals": &evals,

@@ -3,6 +3,16 @@
 use shepherd_rl::plot::{BLUE, Figure, Series, moving_average};
 use shepherd_rl::policy::pretrained;
 
+/// A shipped network by its `pretrained::available()` name.
+fn load(name: &str) -> Result<shepherd_rl::mlp::PlainMlp, pretrained::PretrainedError> {
+    match name {
+        "driving" => pretrained::driving_network(),
+        "selection" => pretrained::selection_network(),
+        "large_scale" => pretrained::large_scale_network(),
+        _ => pretrained::cooperative_network(),
+    }
+}
+
 #[test]
 fn shipped_networks_have_documented_shapes_and_sidecars() {
     let expected = [
@@ -12,13 +22,7 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         ("large_scale", vec![14, 512, 256, 5]),
     ];
     for name in pretrained::available() {
-        let net = match name {
-            "driving" => pretrained::driving_network(),
-            "selection" => pretrained::selection_network(),
-            "large_scale" => pretrained::large_scale_network(),
-            _ => pretrained::cooperative_network(),
-        }
-        .unwrap();
+        let net = load(name).unwrap();
         let shape = &expected.iter().find(|(n, _)| *n == name).unwrap().1;
         assert_eq!(&net.shape(), shape, "{name}");
         let sidecar: serde_json::Value =
@@ -71,13 +75,7 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         .into_iter()
         .filter(|n| !pretrained::available().contains(n))
     {
-        let err = match missing {
-            "driving" => pretrained::driving_network(),
-            "selection" => pretrained::selection_network(),
-            "large_scale" => pretrained::large_scale_network(),
-            _ => pretrained::cooperative_network(),
-        }
-        .unwrap_err();
+        let err = load(missing).unwrap_err();
         assert!(err.to_string().contains(missing));
     }
 }

@@ -171,6 +171,31 @@ pub fn episode_cost(
     Ok((cost / count as f64, wins / count as f64))
 }
 
+/// [`episode_cost`] over validation episodes `0 .. episodes` of `(cfg, seed)`, one episode per
+/// task on `pool`, averaged in episode order (so the result does not depend on the pool's size):
+/// `(mean steps to settle, success rate)`; NaN for `episodes = 0`.
+pub fn mean_episode_cost(
+    pool: &rayon::ThreadPool,
+    net: &PlainMlp,
+    cfg: &EnvConfig,
+    margin: f32,
+    driver: &MlpDriver,
+    seed: u64,
+    episodes: u64,
+) -> Result<(f64, f64)> {
+    let per: Vec<(f64, f64)> = pool.install(|| {
+        (0..episodes)
+            .into_par_iter()
+            .map(|i| episode_cost(net, cfg, margin, driver, seed, i, 1))
+            .collect::<Result<_>>()
+    })?;
+    let n = per.len() as f64;
+    Ok((
+        per.iter().map(|p| p.0).sum::<f64>() / n,
+        per.iter().map(|p| p.1).sum::<f64>() / n,
+    ))
+}
+
 /// Centred ranks of `costs` (the lowest cost gets +0.5, the highest −0.5; ties share by order).
 fn centred_utilities(costs: &[f64]) -> Vec<f64> {
     let n = costs.len();

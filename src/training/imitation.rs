@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use shepherd_sim::rand::SeedableRng;
 use shepherd_sim::rand::seq::SliceRandom;
 use shepherd_sim::rand_chacha::ChaCha8Rng;
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::env::{
     EnvConfig, HerderView, MlpDriver, MlpSelector, ShepherdingEnv, TargetSelector, episode_rng,
@@ -242,7 +242,7 @@ impl TargetSelector for Recorder {
 pub struct ImitationRound {
     /// Round index (0: the teacher acted).
     pub round: u32,
-    /// Decisions recorded this round and in all.
+    /// Decisions recorded this round.
     pub recorded: usize,
     /// All decisions recorded so far.
     pub total: usize,
@@ -504,7 +504,5 @@ pub fn imitate(
             break;
         }
     }
-    // Keep the tensors' Kind explicit for readers: everything above is f32.
-    debug_assert_eq!(params[0].0.kind(), Kind::Float);
     Ok(net)
 }
