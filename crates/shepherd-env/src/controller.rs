@@ -80,6 +80,18 @@ pub trait TargetSelector: Send {
             *o = self.select(v);
         }
     }
+
+    /// Whether [`select`](Self::select) reads the view's local sensing (`obs`,
+    /// `visible_targets`, `visible_herders`). The default, `true`, is always correct. Selectors
+    /// that use global information only (the heuristics of `shepherd-policy`: farthest,
+    /// closest, random, Voronoi, P2P) return `false`, and
+    /// [`ShepherdingEnv::run_episode`](crate::ShepherdingEnv::run_episode) then skips computing
+    /// the observations (their views carry empty slices): the same choices, without the
+    /// `m̂`-nearest search per herder per step, which is most of a large herd's step after the
+    /// repulsion sum.
+    fn uses_sensing(&self) -> bool {
+        true
+    }
 }
 
 impl<S: TargetSelector + ?Sized> TargetSelector for Box<S> {
@@ -88,6 +100,9 @@ impl<S: TargetSelector + ?Sized> TargetSelector for Box<S> {
     }
     fn select_all(&mut self, views: &[HerderView<'_>], out: &mut [Option<usize>]) {
         (**self).select_all(views, out)
+    }
+    fn uses_sensing(&self) -> bool {
+        (**self).uses_sensing()
     }
 }
 

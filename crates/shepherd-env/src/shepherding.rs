@@ -451,7 +451,10 @@ impl<D: DrivingController> ShepherdingEnv<D> {
     }
 
     /// Runs the current episode to its end with `selector` queried by every herder every `n_w`
-    /// steps (validation uses `n_w = 1`), and returns its record. Errors with
+    /// steps (validation uses `n_w = 1`), and returns its record. The observations are computed
+    /// for each query only when [`TargetSelector::uses_sensing`] says the selector reads them
+    /// (otherwise [`observations`](Self::observations) keeps the reset's until the next step or
+    /// reset). Errors with
     /// [`EnvError::NeedsReset`] before a reset or after the episode ended, like [`step`](Self::step).
     pub fn run_episode<S: TargetSelector + ?Sized>(
         &mut self,
@@ -462,18 +465,21 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             return Err(EnvError::NeedsReset);
         }
         let mut choices = vec![None; self.cfg.herders];
+        let sense = selector.uses_sensing();
         while !self.needs_reset {
             if self.k.is_multiple_of(self.cfg.selection_window) {
-                self.refresh_observations();
+                if sense {
+                    self.refresh_observations();
+                }
                 let params = *self.sim.params();
                 let views: Vec<HerderView<'_>> = (0..self.cfg.herders)
                     .map(|j| HerderView {
                         herder: j,
                         state: &self.state,
                         params: &params,
-                        obs: &self.obs[j],
-                        visible_targets: &self.visible_targets[j],
-                        visible_herders: &self.visible_herders[j],
+                        obs: if sense { &self.obs[j] } else { &[] },
+                        visible_targets: if sense { &self.visible_targets[j] } else { &[] },
+                        visible_herders: if sense { &self.visible_herders[j] } else { &[] },
                     })
                     .collect();
                 selector.select_all(&views, &mut choices);

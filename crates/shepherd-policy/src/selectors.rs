@@ -86,6 +86,11 @@ fn farthest_where(state: &State, rho_g: f64, mut keep: impl FnMut(usize) -> bool
 pub struct FarthestFromGoal;
 
 impl TargetSelector for FarthestFromGoal {
+    /// Global information only: no local sensing.
+    fn uses_sensing(&self) -> bool {
+        false
+    }
+
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         farthest_where(view.state, view.params.rho_g, |_| true)
     }
@@ -96,6 +101,11 @@ impl TargetSelector for FarthestFromGoal {
 pub struct ClosestToHerder;
 
 impl TargetSelector for ClosestToHerder {
+    /// Global information only: no local sensing.
+    fn uses_sensing(&self) -> bool {
+        false
+    }
+
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let h = *view.state.herders.get(view.herder)?;
         let rho_g = view.params.rho_g;
@@ -135,6 +145,11 @@ impl RandomSelector {
 }
 
 impl TargetSelector for RandomSelector {
+    /// Global information only: no local sensing.
+    fn uses_sensing(&self) -> bool {
+        false
+    }
+
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let rho_g = view.params.rho_g;
         let count = view
@@ -175,6 +190,11 @@ fn nearest_herder(herders: &[Vec2], p: Vec2) -> Option<usize> {
 pub struct Voronoi;
 
 impl TargetSelector for Voronoi {
+    /// Global information only: no local sensing.
+    fn uses_sensing(&self) -> bool {
+        false
+    }
+
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let s = view.state;
         let j = view.herder;
@@ -218,6 +238,11 @@ impl P2P {
 }
 
 impl TargetSelector for P2P {
+    /// Global information only: no local sensing.
+    fn uses_sensing(&self) -> bool {
+        false
+    }
+
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let s = view.state;
         let j = view.herder;

@@ -6,7 +6,9 @@
 //! kernel's `tanh` is evaluated at its costliest). Each iteration is one step, herders stay put
 //! (zero command), and every `RESET` = 100 steps the state is restored to its initial layout
 //! (amortised copy, < 1 % of the time), so the targets cannot drift off and the layout stays
-//! representative throughout.
+//! representative throughout. At 100 × 10,000 a third layout, `fenced` (see [`fenced`]): the
+//! packed crowd inside a herder ring where a P2P episode spends most of its time (every pair
+//! within the cutoff).
 //!
 //! Every case runs with both engines: ids `NxM/layout` (exact) and `NxM/layout/fast`; the batch
 //! case also with the structure-of-arrays engine (`shepherd_sim::batch`), id `…/layout/batch`.
@@ -31,6 +33,25 @@ fn layout(name: &str) -> InitialCondition {
     }
 }
 
+/// The late phase of a P2P episode at 100 × 10,000 (disc radius 190), as measured at steps
+/// 10,000–20,000 of `validate --scenario 10h100t --herders 100 --targets 10000 --ic-radius 190
+/// --driver heuristic --selector p2p` episode 0: the targets packed around the goal's centre
+/// (median radius 0.8, 90 % within 1.3) and the herders idle on the goal's edge (radius 5.0), so
+/// every target has every herder within the cutoff (≈ 980,000 of the 10⁶ pairs). Here: `m`
+/// targets area-uniform in a disc of radius 1.2, `n` herders evenly on the circle of radius 5.
+fn fenced(n: usize, m: usize, rng: &mut ChaCha8Rng) -> State {
+    let crowd = InitialCondition::Disc {
+        radius: 1.2,
+        law: shepherd_sim::RadiusLaw::AreaUniform,
+    };
+    let mut s = State::sample(n, m, &crowd, &crowd, rng).unwrap();
+    for (j, h) in s.herders.iter_mut().enumerate() {
+        let a = j as f64 * std::f64::consts::TAU / n as f64;
+        *h = Vec2::new(5.0 * a.cos(), 5.0 * a.sin());
+    }
+    s
+}
+
 /// `layout` for the exact engine (the ids of earlier runs), `layout/fast` for the fast one.
 fn id(lay: &str, engine: Engine) -> String {
     match engine {
@@ -45,9 +66,14 @@ fn bench_single(c: &mut Criterion) {
     g.warm_up_time(Duration::from_millis(500));
     g.measurement_time(Duration::from_secs(2));
     for &(n, m) in &[(1usize, 1usize), (2, 5), (10, 100), (100, 10_000)] {
-        for (lay, engine) in ["spread", "close"]
-            .into_iter()
-            .flat_map(|l| [(l, Engine::Exact), (l, Engine::Fast)])
+        let layouts: &[&str] = if m == 10_000 {
+            &["spread", "close", "fenced"]
+        } else {
+            &["spread", "close"]
+        };
+        for (lay, engine) in layouts
+            .iter()
+            .flat_map(|&l| [(l, Engine::Exact), (l, Engine::Fast)])
         {
             // 10,000 targets cannot all be within λ of 100 herders: `close` is a 100 × 100 square.
             let ic = if (n, m) == (100, 10_000) && lay == "close" {
@@ -59,7 +85,11 @@ fn bench_single(c: &mut Criterion) {
             let mut sim = Simulator::new(ModelParams::default())
                 .unwrap()
                 .with_engine(engine);
-            let s0 = State::sample(n, m, &ic, &ic, &mut rng).unwrap();
+            let s0 = if lay == "fenced" {
+                fenced(n, m, &mut rng)
+            } else {
+                State::sample(n, m, &ic, &ic, &mut rng).unwrap()
+            };
             let mut s = s0.clone();
             let u = vec![Vec2::zeros(); n];
             let mut k = 0u32;

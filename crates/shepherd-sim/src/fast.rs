@@ -479,8 +479,15 @@ unsafe fn exp_v<V: Lanes>(y: V) -> V {
 /// [`pair_coef`] on every lane.
 #[inline(always)]
 pub(crate) unsafe fn coef_v<V: Lanes>(dx: V, dy: V, lambda: V, s: V) -> V {
+    unsafe { coef_r2_v(dx.mul(dx).add(dy.mul(dy)), lambda, s) }
+}
+
+/// [`coef_v`] from the squared distance `r2 = dx·dx + dy·dy` (computed in that order by the
+/// caller, so the same bits), for callers that already have it.
+#[inline(always)]
+pub(crate) unsafe fn coef_r2_v<V: Lanes>(r2: V, lambda: V, s: V) -> V {
     unsafe {
-        let r = dx.mul(dx).add(dy.mul(dy)).sqrt();
+        let r = r2.sqrt();
         let y = r.sub(lambda).mul(s);
         let y_zero = V::splat(Y_ZERO);
         if y.all_ge(y_zero) {

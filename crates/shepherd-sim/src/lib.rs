@@ -53,6 +53,7 @@ pub use rand;
 pub use rand_chacha;
 
 pub mod batch;
+mod cell_list;
 pub mod error;
 pub mod fast;
 pub mod init;

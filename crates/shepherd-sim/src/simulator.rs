@@ -5,6 +5,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use crate::Vec2;
+use crate::cell_list::{CellForces, CellGrid};
 use crate::error::SimError;
 use crate::fast::{self, FastScratch, Isa, UpdateConsts, pair_repulsion_fast};
 use crate::kernel::pair_repulsion;
@@ -43,6 +44,8 @@ use crate::state::State;
 pub struct Simulator {
     params: ModelParams,
     grid: CellGrid,
+    /// The fast engine's vectorised cell-list sums.
+    cell_forces: CellForces,
     engine: Engine,
     isa: Isa,
     fast: FastScratch,
@@ -113,6 +116,7 @@ impl Simulator {
         Ok(Simulator {
             params,
             grid: CellGrid::default(),
+            cell_forces: CellForces::default(),
             engine: Engine::Exact,
             isa: Isa::detected(),
             fast: FastScratch::default(),
@@ -217,11 +221,9 @@ impl Simulator {
             ),
             (Engine::Fast | Engine::Batch, Some(rc)) => {
                 let s = 2.0 * beta / lambda;
-                out.extend(
-                    targets
-                        .iter()
-                        .map(|&t| self.grid.interaction_fast(t, rc, lambda, s)),
-                )
+                let cf = &mut self.cell_forces;
+                cf.compute(self.isa, &self.grid, targets, rc, lambda, s);
+                out.extend((0..targets.len()).map(|i| Vec2::new(cf.fx[i], cf.fy[i])));
             }
             (Engine::Fast | Engine::Batch, None) => {
                 let s = 2.0 * beta / lambda;
@@ -405,9 +407,15 @@ impl Simulator {
         match self.cutoff_for(n, m) {
             Some(rc) => {
                 self.grid.build(&state.herders, rc);
-                let grid = &self.grid;
-                for (t, v) in state.targets.iter_mut().zip(state.velocities.iter_mut()) {
-                    let f = grid.interaction_fast(*t, rc, lambda, s);
+                let cf = &mut self.cell_forces;
+                cf.compute(self.isa, &self.grid, &state.targets, rc, lambda, s);
+                for (i, (t, v)) in state
+                    .targets
+                    .iter_mut()
+                    .zip(state.velocities.iter_mut())
+                    .enumerate()
+                {
+                    let f = Vec2::new(cf.fx[i], cf.fy[i]);
                     update_target(&p, sqrt_dt, t, v, f, rng);
                 }
             }
@@ -716,233 +724,9 @@ fn clamp_box(p: Vec2, l: f64) -> Vec2 {
     Vec2::new(p.x.clamp(-l, l), p.y.clamp(-l, l))
 }
 
-/// A uniform grid over the herders' bounding box with cells at least the cutoff radius wide,
-/// so a target's interacting herders lie in its own and the 8 neighbouring cells.
-///
-/// Herder positions are stored sorted by cell (row-major), within a cell in index order, so the
-/// 3 cells of one grid row are one contiguous slice: a target visits 3 slices, and sums its
-/// herders in exactly the order "rows up, cells left to right, herders by index".
-#[derive(Debug, Clone, Default)]
-struct CellGrid {
-    origin: Vec2,
-    cell: f64,
-    nx: usize,
-    ny: usize,
-    /// `start[c]..start[c + 1]` is cell `c`'s range in `pos`.
-    start: Vec<usize>,
-    fill: Vec<usize>,
-    /// Herder positions sorted by cell.
-    pos: Vec<Vec2>,
-}
-
-impl CellGrid {
-    fn build(&mut self, herders: &[Vec2], rc: f64) {
-        let n = herders.len();
-        let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
-        for h in herders {
-            lo = lo.inf(h);
-            hi = hi.sup(h);
-        }
-        if n == 0 {
-            lo = Vec2::zeros();
-            hi = Vec2::zeros();
-        }
-        let ext = hi - lo;
-        // Keep the grid at most ~4 cells per herder: coarser cells stay correct (>= rc).
-        let max_cells = (4 * n + 16) as f64;
-        let mut cell = rc;
-        if (ext.x / cell + 1.0) * (ext.y / cell + 1.0) > max_cells {
-            cell = cell.max(((ext.x + rc) * (ext.y + rc) / max_cells).sqrt());
-        }
-        // The rule above sizes near-square boxes; a long thin box (herders far apart along a
-        // line) would still get up to ~√(extent) cells, beyond memory or `usize` for a herder
-        // far away. Then size cells so the whole box has at most `max_cells` of them, and fall
-        // back to one cell if even that is not representable (extent overflowing to inf).
-        let fits = |cell: f64| (ext.x / cell + 1.0) * (ext.y / cell + 1.0) <= 16.0 * max_cells;
-        if !fits(cell) {
-            cell = rc.max(fitting_cell(ext.x, ext.y, max_cells));
-            if !fits(cell) {
-                cell = f64::INFINITY;
-            }
-        }
-        self.origin = lo;
-        self.cell = cell;
-        self.nx = axis_cells(ext.x, cell);
-        self.ny = axis_cells(ext.y, cell);
-        let ncell = self.nx * self.ny;
-        self.start.clear();
-        self.start.resize(ncell + 1, 0);
-        for h in herders {
-            let c = self.index(h);
-            self.start[c + 1] += 1;
-        }
-        for c in 0..ncell {
-            self.start[c + 1] += self.start[c];
-        }
-        self.pos.clear();
-        self.pos.resize(n, Vec2::zeros());
-        self.fill.clear();
-        self.fill.extend_from_slice(&self.start[..ncell]);
-        for h in herders {
-            let c = self.index(h);
-            self.pos[self.fill[c]] = *h;
-            self.fill[c] += 1;
-        }
-        // Herders within a cell stay in index order (counting sort is stable).
-    }
-
-    #[inline]
-    fn coords(&self, p: &Vec2) -> (i64, i64) {
-        (
-            floor_i64((p.x - self.origin.x) / self.cell),
-            floor_i64((p.y - self.origin.y) / self.cell),
-        )
-    }
-
-    #[inline]
-    fn index(&self, p: &Vec2) -> usize {
-        let (cx, cy) = self.coords(p);
-        let cx = cx.clamp(0, self.nx as i64 - 1);
-        let cy = cy.clamp(0, self.ny as i64 - 1);
-        cy as usize * self.nx + cx as usize
-    }
-
-    #[inline]
-    fn interaction(&self, t: Vec2, rc: f64, beta: f64, lambda: f64) -> Vec2 {
-        self.interaction_with(t, rc, |t, h| pair_repulsion(t, h, beta, lambda))
-    }
-
-    /// [`Self::interaction`] with the fast engine's pair force (`s = 2β/λ`).
-    #[inline]
-    fn interaction_fast(&self, t: Vec2, rc: f64, lambda: f64, s: f64) -> Vec2 {
-        self.interaction_with(t, rc, |t, h| pair_repulsion_fast(t, h, lambda, s))
-    }
-
-    #[inline(always)]
-    fn interaction_with(&self, t: Vec2, rc: f64, pair: impl Fn(Vec2, Vec2) -> Vec2) -> Vec2 {
-        let (cx, cy) = self.coords(&t);
-        let mut f = Vec2::zeros();
-        let rc2 = rc * rc;
-        // Saturating: a target far outside the herders' box has saturated cell coordinates
-        // (±i64::MAX), and its neighbourhood is then empty, in every build profile.
-        let x0 = cx.saturating_sub(1).max(0);
-        let x1 = cx.saturating_add(1).min(self.nx as i64 - 1);
-        if x0 > x1 {
-            return f;
-        }
-        for gy in cy.saturating_sub(1).max(0)..=cy.saturating_add(1).min(self.ny as i64 - 1) {
-            let row = gy as usize * self.nx;
-            let (a, b) = (
-                self.start[row + x0 as usize],
-                self.start[row + x1 as usize + 1],
-            );
-            for &h in &self.pos[a..b] {
-                if (t - h).norm_squared() < rc2 {
-                    f += pair(t, h);
-                }
-            }
-        }
-        f
-    }
-}
-
-/// `q.floor() as i64` (saturating, NaN → 0) without a libm call.
-#[inline]
-fn floor_i64(q: f64) -> i64 {
-    let i = q as i64;
-    if (i as f64) > q {
-        i.saturating_sub(1)
-    } else {
-        i
-    }
-}
-
-/// Cells along one axis of extent `e`: `⌊e / cell⌋ + 1`, or 1 when that is not finite.
-#[inline]
-fn axis_cells(e: f64, cell: f64) -> usize {
-    let q = e / cell;
-    if q.is_finite() { q as usize + 1 } else { 1 }
-}
-
-/// The smallest cell `c` with `(ex/c + 1)(ey/c + 1) ≤ max_cells` (`max_cells > 1`): the positive
-/// root of `(M − 1)c² − (ex + ey)c − ex·ey = 0`, written so it cannot overflow before `ex + ey` does.
-fn fitting_cell(ex: f64, ey: f64, max_cells: f64) -> f64 {
-    let s = ex + ey;
-    if s.is_nan() || s <= 0.0 {
-        return 0.0;
-    }
-    let k = max_cells - 1.0;
-    let q = (ex / s) * (ey / s);
-    // Just above the root, so rounding cannot leave the product a hair above `max_cells`.
-    s / (2.0 * k) * (1.0 + (1.0 + 4.0 * k * q).sqrt()) * (1.0 + 1e-12)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn floor_i64_matches_floor_cast() {
-        for q in [
-            0.0,
-            -0.0,
-            0.5,
-            -0.5,
-            1.0,
-            -1.0,
-            2.999_999_999,
-            -2.000_000_001,
-            1e18,
-            -1e18,
-            1e30,
-            -1e30,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NAN,
-            9.3e18,
-            -9.3e18,
-        ] {
-            assert_eq!(floor_i64(q), q.floor() as i64, "{q}");
-        }
-    }
-
-    #[test]
-    fn fitting_cell_bounds_the_cell_count() {
-        for (ex, ey) in [
-            (1e6, 0.0),
-            (1e300, 1.0),
-            (200.0, 200.0),
-            (0.0, 0.0),
-            (5.0, 1e9),
-        ] {
-            for m in [16.0, 416.0, 4016.0] {
-                let c = fitting_cell(ex, ey, m);
-                assert!(c >= 0.0);
-                if c > 0.0 {
-                    assert!(
-                        (ex / c + 1.0) * (ey / c + 1.0) <= m * (1.0 + 1e-9),
-                        "{ex} {ey} {m}"
-                    );
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn grid_never_exceeds_its_cell_budget() {
-        for far in [10.0, 1e4, 1e8, 1e12, 1e300, f64::MAX] {
-            let herders = [Vec2::zeros(), Vec2::new(far, 0.0), Vec2::new(0.0, 1.0)];
-            let mut g = CellGrid::default();
-            g.build(&herders, 9.4);
-            assert!(
-                g.nx * g.ny <= 16 * (4 * 3 + 16),
-                "far = {far}: {} x {}",
-                g.nx,
-                g.ny
-            );
-            assert_eq!(g.pos.len(), 3);
-        }
-    }
 
     #[test]
     fn norm_bound_of_overflowing_vectors() {

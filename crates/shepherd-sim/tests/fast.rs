@@ -201,3 +201,63 @@ proptest! {
         prop_assert_eq!(hb(&a), hb(&b));
     }
 }
+
+/// FNV-1a over the bit patterns of a sequence of states.
+fn fnv(states: &[State]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for s in states {
+        for w in bits(s) {
+            for b in w.to_le_bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+/// The fast engine's cell list (large herds) is pinned to the bits of its first, scalar
+/// implementation (recorded at f7ccc83, one target and one pair at a time in cell order): a
+/// packed crowd with a herder fence around it, where almost every target has dozens of herders
+/// within the cutoff, and a spread layout with targets outside the herders' grid; every ISA.
+#[test]
+fn fast_cell_list_keeps_its_bits() {
+    let case = |packed: bool, isa: Isa| {
+        let mut sim = Simulator::new(ModelParams::default())
+            .unwrap()
+            .with_engine(Engine::Fast);
+        assert!(sim.set_isa(isa));
+        let mut rng = ChaCha8Rng::seed_from_u64(if packed { 11 } else { 12 });
+        let mut s = if packed {
+            let inner = InitialCondition::Disc {
+                radius: 9.0,
+                law: shepherd_sim::RadiusLaw::AreaUniform,
+            };
+            let mut s = State::sample(60, 3000, &inner, &inner, &mut rng).unwrap();
+            for (j, h) in s.herders.iter_mut().enumerate() {
+                let a = j as f64 * std::f64::consts::TAU / 60.0;
+                let r = if j % 3 == 0 { 4.0 } else { 10.5 };
+                *h = Vec2::new(r * a.cos(), r * a.sin());
+            }
+            s
+        } else {
+            let ic = InitialCondition::Square { half_width: 60.0 };
+            let mut s = State::sample(40, 2500, &ic, &ic, &mut rng).unwrap();
+            s.targets[7] = Vec2::new(500.0, -400.0);
+            s.targets[8] = s.herders[3];
+            s
+        };
+        let mut out = Vec::new();
+        for k in 0..15 {
+            let u: Vec<Vec2> = (0..s.num_herders())
+                .map(|j| Vec2::new((j as f64 * 0.7 + k as f64).sin() * 5.0, 1.0))
+                .collect();
+            sim.step(&mut s, &u, &mut rng).unwrap();
+            out.push(s.clone());
+        }
+        fnv(&out)
+    };
+    for &isa in &Isa::available() {
+        assert_eq!(case(true, isa), 0xbf32_2de2_0fc6_7043, "packed, {isa:?}");
+        assert_eq!(case(false, isa), 0x455e_2d9a_dbe7_a197, "spread, {isa:?}");
+    }
+}
