@@ -67,7 +67,8 @@ pub struct Simulator {
 ///   kernel weight within `1e-15` of the exact one, so one step from the same state and RNG
 ///   differs from an exact step by at most `c·Δt²·n·1e-15`-scale amounts in positions and
 ///   `c·Δt·n·(2e-15 + …)` in velocities (`tests/fast.rs` states and checks the bound). Large
-///   herds (the cell list, [`InteractionEval`]) use the same fast weight, pair by pair.
+///   herds (the cell list, [`InteractionEval`]) use the same fast weight, vectorised across the
+///   targets of each cell.
 ///
 /// ```
 /// use rand::SeedableRng;
