@@ -8,7 +8,7 @@
 //!
 //! Each iteration scores the current network and `2·population` antithetic perturbations of its
 //! last `--layers` layers on the same `--episodes-per-member` episodes (validation episodes
-//! `t·E..(t+1)·E` of `--seed`, with `--sensing` and the `--switch-margin` rule), then takes one
+//! `t·E..(t+1)·E` of `--seed`, with `--sensing`, `--target-order` and the `--switch-margin` rule), then takes one
 //! Adam step along the centred-rank ES gradient (`shepherd_rl::training::es`). Every
 //! `--eval-every` iterations the network is validated on `--eval-episodes` held-out episodes of
 //! `--eval-seed` (optionally another disc, `--eval-ic-radius`) and written to
@@ -28,7 +28,7 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
-use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing};
+use shepherd_rl::env::{EnvConfig, MlpDriver, Scenario, Sensing, TargetOrder};
 use shepherd_rl::mlp::PlainMlp;
 use shepherd_rl::training::es::{EsConfig, EsIteration, es_finetune, mean_episode_cost};
 
@@ -54,6 +54,10 @@ struct Args {
     /// Which targets a herder senses (validate --sensing).
     #[arg(long, default_value = "own-outside-goal")]
     sensing: String,
+    /// In which order the sensed targets are listed (validate --target-order; `farthest-first`
+    /// for the shipped `large_scale` network).
+    #[arg(long, default_value = "index")]
+    target_order: String,
     /// Switching margin of the selector (validate --switch-margin).
     #[arg(long, default_value_t = 0.9)]
     switch_margin: f32,
@@ -162,6 +166,7 @@ fn run() -> Result<()> {
     env.n_hat = inputs / 2 - m_hat;
     env.horizon = args.horizon;
     env.sensing = Sensing::parse(&args.sensing)?;
+    env.target_order = TargetOrder::parse(&args.target_order)?;
     env.set_disc_radius(args.ic_radius);
     let mut eval_env = EnvConfig {
         selection_window: 1,
