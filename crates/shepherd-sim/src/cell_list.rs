@@ -195,7 +195,7 @@ const BLOCK: usize = 8;
 const SUB: usize = 2;
 
 /// The fast engine's cell-list force on every target, vectorised across the targets of each
-/// cell, bit-identical to [`CellGrid::interaction_fast`] target by target (see the module docs;
+/// cell, bit-identical to the scalar fast cell list (`CellGrid::interaction_fast`) target by target (see the module docs;
 /// `tests/fast.rs` pins the bits, and the unit tests compare the two for every ISA).
 ///
 /// The targets are bucketed by their cell coordinates relative to the herders' grid, in
