@@ -195,8 +195,9 @@ const BLOCK: usize = 8;
 const SUB: usize = 2;
 
 /// The fast engine's cell-list force on every target, vectorised across the targets of each
-/// cell, bit-identical to the scalar fast cell list (`CellGrid::interaction_fast`) target by target (see the module docs;
-/// `tests/fast.rs` pins the bits, and the unit tests compare the two for every ISA).
+/// cell, bit-identical target by target to the scalar fast cell list (`CellGrid::interaction_fast`;
+/// see the module docs): `tests/fast.rs` pins the bits, and the unit tests compare the two on
+/// every ISA.
 ///
 /// The targets are bucketed by their cell coordinates relative to the herders' grid, in
 /// `[−1, nx] × [−1, ny]` (a target further out has no herder within reach: force `+0`), and by
