@@ -410,15 +410,7 @@ impl Simulator {
                 self.grid.build(&state.herders, rc);
                 let cf = &mut self.cell_forces;
                 cf.compute(self.isa, &self.grid, &state.targets, rc, lambda, s);
-                for (i, (t, v)) in state
-                    .targets
-                    .iter_mut()
-                    .zip(state.velocities.iter_mut())
-                    .enumerate()
-                {
-                    let f = Vec2::new(cf.fx[i], cf.fy[i]);
-                    update_target(&p, sqrt_dt, t, v, f, rng);
-                }
+                update_targets_with(&p, sqrt_dt, state, &cf.fx, &cf.fy, rng);
             }
             // Fewer targets than one vector: the scalar lane, with no packing (the same
             // operations in the same order as the vectorised kernel, so the same bits).
@@ -435,15 +427,7 @@ impl Simulator {
                 let fast = &mut self.fast;
                 fast.load_targets(state.targets.iter().copied());
                 fast.run_shared(self.isa, &state.herders, lambda, s);
-                for (i, (t, v)) in state
-                    .targets
-                    .iter_mut()
-                    .zip(state.velocities.iter_mut())
-                    .enumerate()
-                {
-                    let f = Vec2::new(fast.fx[i], fast.fy[i]);
-                    update_target(&p, sqrt_dt, t, v, f, rng);
-                }
+                update_targets_with(&p, sqrt_dt, state, &fast.fx, &fast.fy, rng);
             }
         }
         move_herders(&p, state, controls);
@@ -589,6 +573,25 @@ impl Simulator {
 /// One target's Euler–Maruyama update with force `f`: two standard normals (x, then y), the
 /// velocity, its bound, the position, the box. Shared by both engines, so they differ only in `f`.
 #[inline(always)]
+/// [`update_target`] for every target in index order, with the force `(fx[i], fy[i])`.
+fn update_targets_with<R: Rng + ?Sized>(
+    p: &ModelParams,
+    sqrt_dt: f64,
+    state: &mut State,
+    fx: &[f64],
+    fy: &[f64],
+    rng: &mut R,
+) {
+    for (i, (t, v)) in state
+        .targets
+        .iter_mut()
+        .zip(state.velocities.iter_mut())
+        .enumerate()
+    {
+        update_target(p, sqrt_dt, t, v, Vec2::new(fx[i], fy[i]), rng);
+    }
+}
+
 fn update_target<R: Rng + ?Sized>(
     p: &ModelParams,
     sqrt_dt: f64,

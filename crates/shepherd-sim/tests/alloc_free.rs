@@ -1,8 +1,11 @@
-//! `Simulator::step` and `step_batch` do not allocate once warm (exact sum and cell list).
+//! `Simulator::step` and `step_batch` do not allocate once warm (exact sum and cell list, exact
+//! and fast engines).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use shepherd_sim::{InitialCondition, InteractionEval, ModelParams, Simulator, State, Vec2};
+use shepherd_sim::{
+    Engine, InitialCondition, InteractionEval, ModelParams, Simulator, State, Vec2,
+};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -35,29 +38,43 @@ fn allocs() -> usize {
 
 #[test]
 fn warm_steps_do_not_allocate() {
-    for (n, m, ie) in [
-        (2, 5, InteractionEval::Exact),
-        (100, 2000, InteractionEval::default()),
-        (10, 300, InteractionEval::Cutoff { tolerance: 1e-12 }),
+    for (n, m, ie, engine) in [
+        (2, 5, InteractionEval::Exact, Engine::Exact),
+        (100, 2000, InteractionEval::default(), Engine::Exact),
+        (
+            10,
+            300,
+            InteractionEval::Cutoff { tolerance: 1e-12 },
+            Engine::Exact,
+        ),
+        (2, 5, InteractionEval::Exact, Engine::Fast),
+        (100, 2000, InteractionEval::default(), Engine::Fast),
+        (
+            10,
+            300,
+            InteractionEval::Cutoff { tolerance: 1e-12 },
+            Engine::Fast,
+        ),
     ] {
         let p = ModelParams {
             interaction: ie,
             ..Default::default()
         };
-        let mut sim = Simulator::new(p).unwrap();
+        let mut sim = Simulator::new(p).unwrap().with_engine(engine);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let ic = InitialCondition::validation(p.l);
         let mut s = State::sample(n, m, &ic, &ic, &mut rng).unwrap();
         let u = vec![Vec2::new(1.0, -0.5); n];
         sim.step(&mut s, &u, &mut rng).unwrap(); // warm-up: the cell list sizes its buffers
         let mut f = Vec::with_capacity(m);
+        sim.interaction_field(&s.herders, &s.targets, &mut f); // warm-up of its scratch
         let before = allocs();
         for _ in 0..50 {
             sim.step(&mut s, &u, &mut rng).unwrap();
             sim.interaction_field(&s.herders, &s.targets, &mut f);
         }
         // Herders stay in the same bounding box size class; the grid never needs to grow.
-        assert_eq!(allocs() - before, 0, "{n}x{m} {ie:?} allocated");
+        assert_eq!(allocs() - before, 0, "{n}x{m} {ie:?} {engine:?} allocated");
 
         let mut rngs: Vec<ChaCha8Rng> = (0..4).map(ChaCha8Rng::seed_from_u64).collect();
         let mut states: Vec<State> = rngs
@@ -70,6 +87,10 @@ fn warm_steps_do_not_allocate() {
         for _ in 0..20 {
             sim.step_batch(&mut states, &uu, &mut rngs).unwrap();
         }
-        assert_eq!(allocs() - before, 0, "batch {n}x{m} {ie:?} allocated");
+        assert_eq!(
+            allocs() - before,
+            0,
+            "batch {n}x{m} {ie:?} {engine:?} allocated"
+        );
     }
 }
