@@ -27,8 +27,11 @@ pub(crate) struct CellGrid {
     cell: f64,
     nx: usize,
     ny: usize,
+    /// Per herder, its cell.
+    key: Vec<usize>,
     /// `start[c]..start[c + 1]` is cell `c`'s range in `pos`.
     start: Vec<usize>,
+    /// Per herder, its slot in `pos`.
     fill: Vec<usize>,
     /// Herder positions sorted by cell.
     pos: Vec<Vec2>,
@@ -68,24 +71,20 @@ impl CellGrid {
         self.cell = cell;
         self.nx = axis_cells(ext.x, cell);
         self.ny = axis_cells(ext.y, cell);
-        let ncell = self.nx * self.ny;
-        self.start.clear();
-        self.start.resize(ncell + 1, 0);
-        for h in herders {
-            let c = self.index(h);
-            self.start[c + 1] += 1;
-        }
-        for c in 0..ncell {
-            self.start[c + 1] += self.start[c];
-        }
+        let mut key = std::mem::take(&mut self.key);
+        key.clear();
+        key.extend(herders.iter().map(|h| self.index(h)));
+        self.key = key;
+        counting_sort(
+            &self.key,
+            self.nx * self.ny,
+            &mut self.start,
+            &mut self.fill,
+        );
         self.pos.clear();
         self.pos.resize(n, Vec2::zeros());
-        self.fill.clear();
-        self.fill.extend_from_slice(&self.start[..ncell]);
-        for h in herders {
-            let c = self.index(h);
-            self.pos[self.fill[c]] = *h;
-            self.fill[c] += 1;
+        for (h, &slot) in herders.iter().zip(&self.fill) {
+            self.pos[slot] = *h;
         }
         // Herders within a cell stay in index order (counting sort is stable).
     }
@@ -126,24 +125,37 @@ impl CellGrid {
         self.interaction_with(t, rc, |t, h| pair_repulsion_fast(t, h, lambda, s))
     }
 
+    /// The herders a point in cell `(cx, cy)` may interact with: up to 3 ranges of `pos` (the
+    /// rows `cy − 1 ..= cy + 1` of the 3 cells `cx − 1 ..= cx + 1`, clipped to the grid), in
+    /// summation order; the count of ranges used. Saturating: a point far outside the herders'
+    /// box has saturated cell coordinates (±i64::MAX), and its neighbourhood is then empty, in
+    /// every build profile.
+    #[inline(always)]
+    fn neighbour_rows(&self, cx: i64, cy: i64) -> ([(usize, usize); 3], usize) {
+        let mut rows = [(0usize, 0usize); 3];
+        let mut nrows = 0;
+        let x0 = cx.saturating_sub(1).max(0);
+        let x1 = cx.saturating_add(1).min(self.nx as i64 - 1);
+        if x0 <= x1 {
+            for gy in cy.saturating_sub(1).max(0)..=cy.saturating_add(1).min(self.ny as i64 - 1) {
+                let row = gy as usize * self.nx;
+                rows[nrows] = (
+                    self.start[row + x0 as usize],
+                    self.start[row + x1 as usize + 1],
+                );
+                nrows += 1;
+            }
+        }
+        (rows, nrows)
+    }
+
     #[inline(always)]
     fn interaction_with(&self, t: Vec2, rc: f64, pair: impl Fn(Vec2, Vec2) -> Vec2) -> Vec2 {
         let (cx, cy) = self.coords(&t);
         let mut f = Vec2::zeros();
         let rc2 = rc * rc;
-        // Saturating: a target far outside the herders' box has saturated cell coordinates
-        // (±i64::MAX), and its neighbourhood is then empty, in every build profile.
-        let x0 = cx.saturating_sub(1).max(0);
-        let x1 = cx.saturating_add(1).min(self.nx as i64 - 1);
-        if x0 > x1 {
-            return f;
-        }
-        for gy in cy.saturating_sub(1).max(0)..=cy.saturating_add(1).min(self.ny as i64 - 1) {
-            let row = gy as usize * self.nx;
-            let (a, b) = (
-                self.start[row + x0 as usize],
-                self.start[row + x1 as usize + 1],
-            );
+        let (rows, nrows) = self.neighbour_rows(cx, cy);
+        for &(a, b) in &rows[..nrows] {
             for &h in &self.pos[a..b] {
                 if (t - h).norm_squared() < rc2 {
                     f += pair(t, h);
@@ -152,6 +164,31 @@ impl CellGrid {
         }
         f
     }
+}
+
+/// A stable counting sort of the items `0..keys.len()` into `buckets` buckets by `keys[i]`
+/// (each `< buckets`): afterwards `start[b]..start[b + 1]` is bucket `b`'s range and `slot[i]`
+/// item `i`'s place in it (items of one bucket in index order). Reuses both vectors.
+fn counting_sort(keys: &[usize], buckets: usize, start: &mut Vec<usize>, slot: &mut Vec<usize>) {
+    start.clear();
+    start.resize(buckets + 1, 0);
+    for &k in keys {
+        start[k + 1] += 1;
+    }
+    for b in 0..buckets {
+        start[b + 1] += start[b];
+    }
+    slot.clear();
+    slot.extend(keys.iter().map(|&k| {
+        let at = start[k];
+        start[k] += 1;
+        at
+    }));
+    // `start[b]` now ends bucket `b`; shift back so it starts it again.
+    for b in (1..=buckets).rev() {
+        start[b] = start[b - 1];
+    }
+    start[0] = 0;
 }
 
 /// `q.floor() as i64` (saturating, NaN → 0) without a libm call.
@@ -194,6 +231,14 @@ const BLOCK: usize = 8;
 /// the whole cell).
 const SUB: usize = 2;
 
+/// The bucket layout of [`CellForces`] for `grid`: `SUB × SUB` sub-cells per cell, row-major
+/// over the `(nx + 2) × (ny + 2)` cells around and on the grid; the number of buckets per row,
+/// and the index of the "no herder within reach" bucket (= the number of the others).
+fn buckets(grid: &CellGrid) -> (usize, usize) {
+    let bx = (grid.nx + 2) * SUB;
+    (bx, bx * (grid.ny + 2) * SUB)
+}
+
 /// The fast engine's cell-list force on every target, vectorised across the targets of each
 /// cell, bit-identical target by target to the scalar fast cell list (`CellGrid::interaction_fast`;
 /// see the module docs): `tests/fast.rs` pins the bits, and the unit tests compare the two on
@@ -212,7 +257,8 @@ pub(crate) struct CellForces {
     bucket: Vec<usize>,
     /// `start[b]..start[b + 1]` is bucket `b`'s range in `order`.
     start: Vec<usize>,
-    fill: Vec<usize>,
+    /// Per target, its slot in `order`.
+    slot: Vec<usize>,
     /// Target indices sorted by bucket.
     order: Vec<usize>,
     /// Herder coordinates in the grid's cell order (structure of arrays).
@@ -237,9 +283,7 @@ impl CellForces {
         s: f64,
     ) {
         let m = targets.len();
-        // Sub-cells: `SUB × SUB` per cell, row-major over the whole `(nx + 2) × (ny + 2)` block.
-        let (bx, by) = ((grid.nx + 2) * SUB, (grid.ny + 2) * SUB);
-        let far = bx * by;
+        let (bx, far) = buckets(grid);
         self.bucket.clear();
         self.bucket.extend(targets.iter().map(|t| {
             let (qx, qy) = grid.cell_coords(t);
@@ -256,21 +300,11 @@ impl CellForces {
                 far
             }
         }));
-        self.start.clear();
-        self.start.resize(far + 2, 0);
-        for &b in &self.bucket {
-            self.start[b + 1] += 1;
-        }
-        for b in 0..=far {
-            self.start[b + 1] += self.start[b];
-        }
-        self.fill.clear();
-        self.fill.extend_from_slice(&self.start[..=far]);
+        counting_sort(&self.bucket, far + 1, &mut self.start, &mut self.slot);
         self.order.clear();
         self.order.resize(m, 0);
-        for (i, &b) in self.bucket.iter().enumerate() {
-            self.order[self.fill[b]] = i;
-            self.fill[b] += 1;
+        for (i, &slot) in self.slot.iter().enumerate() {
+            self.order[slot] = i;
         }
         self.hx.clear();
         self.hx.extend(grid.pos.iter().map(|h| h.x));
@@ -325,8 +359,7 @@ impl CellForces {
         lambda: f64,
         s: f64,
     ) {
-        let bx = (grid.nx + 2) * SUB;
-        let far = bx * (grid.ny + 2) * SUB;
+        let (bx, far) = buckets(grid);
         let (mut tx, mut ty) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
         let (mut ox, mut oy) = ([0.0f64; BLOCK], [0.0f64; BLOCK]);
         // SAFETY (loads and stores): every block access is at `l + V::N ≤ BLOCK` on the stack
@@ -339,23 +372,9 @@ impl CellForces {
                 if members.is_empty() {
                     continue;
                 }
-                // The bucket's cell coordinates, and its herder row slices as in
-                // `CellGrid::interaction_with`.
+                // The bucket's cell, and its herders as `CellGrid::interaction_with` finds them.
                 let (cx, cy) = (((b % bx) / SUB) as i64 - 1, ((b / bx) / SUB) as i64 - 1);
-                let x0 = (cx - 1).max(0);
-                let x1 = (cx + 1).min(grid.nx as i64 - 1);
-                let mut rows = [(0usize, 0usize); 3];
-                let mut nrows = 0;
-                if x0 <= x1 {
-                    for gy in (cy - 1).max(0)..=(cy + 1).min(grid.ny as i64 - 1) {
-                        let row = gy as usize * grid.nx;
-                        rows[nrows] = (
-                            grid.start[row + x0 as usize],
-                            grid.start[row + x1 as usize + 1],
-                        );
-                        nrows += 1;
-                    }
-                }
+                let (rows, nrows) = grid.neighbour_rows(cx, cy);
                 for chunk in members.chunks(BLOCK) {
                     for l in 0..BLOCK {
                         let t = targets[chunk[if l < chunk.len() { l } else { 0 }]];

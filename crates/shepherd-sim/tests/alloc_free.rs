@@ -38,24 +38,15 @@ fn allocs() -> usize {
 
 #[test]
 fn warm_steps_do_not_allocate() {
-    for (n, m, ie, engine) in [
-        (2, 5, InteractionEval::Exact, Engine::Exact),
-        (100, 2000, InteractionEval::default(), Engine::Exact),
-        (
-            10,
-            300,
-            InteractionEval::Cutoff { tolerance: 1e-12 },
-            Engine::Exact,
-        ),
-        (2, 5, InteractionEval::Exact, Engine::Fast),
-        (100, 2000, InteractionEval::default(), Engine::Fast),
-        (
-            10,
-            300,
-            InteractionEval::Cutoff { tolerance: 1e-12 },
-            Engine::Fast,
-        ),
-    ] {
+    let cases = [
+        (2, 5, InteractionEval::Exact),
+        (100, 2000, InteractionEval::default()),
+        (10, 300, InteractionEval::Cutoff { tolerance: 1e-12 }),
+    ];
+    for (engine, (n, m, ie)) in [Engine::Exact, Engine::Fast]
+        .into_iter()
+        .flat_map(|e| cases.map(|c| (e, c)))
+    {
         let p = ModelParams {
             interaction: ie,
             ..Default::default()
