@@ -32,7 +32,7 @@ use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
     ShepherdingEnv, Sticky, TargetOrder, TargetSelector, ValidationConfig, ValidationSummary,
-    episode_rng, validate,
+    episode_rng, validate, validate_lockstep,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
 use shepherd_rl::policy::{LocalDrivingRule, LocalVoronoi, P2P, pretrained};
@@ -67,6 +67,11 @@ struct Args {
     /// same statistics within sampling noise (docs/PERFORMANCE.md).
     #[arg(long, default_value = "exact")]
     engine: String,
+    /// Episodes in flight per thread in the rows of a plain learned pair (selection and driving
+    /// network, nothing else): they run in lockstep with one batched forward per network per
+    /// step, the same records as one at a time (`validate_lockstep`); 0 runs them one at a time.
+    #[arg(long, default_value_t = shepherd_rl::env::lockstep::DEFAULT_LANES)]
+    lanes: usize,
 }
 
 #[derive(Serialize, Clone)]
@@ -121,6 +126,8 @@ fn run() -> Result<()> {
         sensing: Sensing,
         /// In which order the sensed targets are listed.
         order: TargetOrder,
+        /// A plain learned pair (what `make` builds), run in lockstep unless `--lanes 0`.
+        pair: Option<(MlpSelector, MlpDriver)>,
     }
     let missing = |e: &dyn std::fmt::Display| e.to_string();
     let mut specs: Vec<Spec> = Vec::new();
@@ -147,6 +154,13 @@ fn run() -> Result<()> {
             )
         })
     };
+    let pair = |s: &Result<&PlainMlp, String>, n_hat: usize, d: &Result<&PlainMlp, String>| {
+        let (s, d) = (s.as_ref().ok()?, d.as_ref().ok()?);
+        Some((
+            MlpSelector::new((*s).clone(), n_hat, 5).ok()?,
+            MlpDriver::new((*d).clone(), 5.0).ok()?,
+        ))
+    };
     specs.push(Spec {
         name: "1h1t learned",
         paper: "100 %, 682 ± 320",
@@ -155,6 +169,7 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
+        pair: None,
         make: drv.clone().map(&first),
     });
     specs.push(Spec {
@@ -165,6 +180,7 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
+        pair: pair(&sel, 1, &drv),
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -177,6 +193,7 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
+        pair: pair(&sel, 1, &drv),
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -201,6 +218,7 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -214,6 +232,7 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
+        pair: None,
         make: Ok(Box::new(|_| {
             (
                 Box::new(P2P) as Box<dyn TargetSelector>,
@@ -229,6 +248,7 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
+        pair: None,
         make: drv.clone().map(|d| {
             let d = d.clone();
             Box::new(move |_: u64| (Box::new(P2P) as Box<dyn TargetSelector>, net_driver(&d)))
@@ -246,6 +266,7 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: None,
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
@@ -256,6 +277,7 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: pair(&hlc, 2, &drv),
             make: hlc
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -268,6 +290,7 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: pair(&hlc, 2, &llc),
             make: hlc
                 .clone()
                 .and_then(|s| llc.clone().map(|d| with_sel(s, 2, d))),
@@ -288,6 +311,7 @@ fn run() -> Result<()> {
             fig6: Some("learned"),
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -300,6 +324,7 @@ fn run() -> Result<()> {
             fig6: Some("learned_outside-goal"),
             sensing: Sensing::NearestOutsideGoal,
             order: TargetOrder::Index,
+            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -312,6 +337,7 @@ fn run() -> Result<()> {
             fig6: Some("learned_sticky"),
             sensing: Sensing::NearestOwnOutsideGoal,
             order: TargetOrder::Index,
+            pair: None,
             make: coop.clone().and_then(|s| {
                 drv.clone().map(|d| -> Make {
                     let s = MlpSelector::new(s.clone(), 2, 5).expect("checked selection network");
@@ -333,6 +359,7 @@ fn run() -> Result<()> {
             fig6: Some("large-scale"),
             sensing: Sensing::NearestOwnOutsideGoal,
             order: TargetOrder::FarthestFromGoalFirst,
+            pair: pair(&large, 2, &drv),
             make: large
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -345,6 +372,7 @@ fn run() -> Result<()> {
             fig6: Some("local-voronoi"),
             sensing: Sensing::NearestOutsideGoal,
             order: TargetOrder::Index,
+            pair: None,
             make: drv.clone().map(|d| -> Make {
                 let d = d.clone();
                 Box::new(move |_| {
@@ -363,6 +391,7 @@ fn run() -> Result<()> {
             fig6: Some("p2p"),
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
+            pair: None,
             make: Ok(Box::new(|_| {
                 (
                     Box::new(P2P) as Box<dyn TargetSelector>,
@@ -417,7 +446,12 @@ fn run() -> Result<()> {
                     "{:<48} [{{bar:30}}] {{pos}}/{{len}} ({{eta}} left)",
                     spec.name
                 ))?);
-                let s: ValidationSummary = validate(&cfg, &v, make, || bar.inc(1))?;
+                let s: ValidationSummary = match &spec.pair {
+                    Some((sel, drv)) if args.lanes > 0 => {
+                        validate_lockstep(&cfg, &v, sel, drv, args.lanes, || bar.inc(1))?
+                    }
+                    _ => validate(&cfg, &v, make, || bar.inc(1))?,
+                };
                 bar.finish_and_clear();
                 if let Some(tag) = spec.fig6 {
                     // Fig. 6 shows the first successful episode (episode 0 if none succeeded),

@@ -28,7 +28,7 @@ use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, FirstVisible, HysteresisSelector, MlpDriver, MlpSelector, Scenario, Sensing,
-    Sticky, TargetOrder, TargetSelector, ValidationConfig, validate,
+    Sticky, TargetOrder, TargetSelector, ValidationConfig, validate, validate_lockstep,
 };
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
@@ -100,6 +100,12 @@ struct Args {
     /// shepherd_sim::Engine.
     #[arg(long, default_value = "exact")]
     engine: String,
+    /// Episodes in flight per thread when the selector and driver are both networks (and no
+    /// --sticky/--switch-margin): they run in lockstep, one batched forward per network per step,
+    /// with the same results as one at a time (`shepherd_env::validate_lockstep`); 0 runs them
+    /// one at a time.
+    #[arg(long, default_value_t = shepherd_rl::env::lockstep::DEFAULT_LANES)]
+    lanes: usize,
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -352,7 +358,12 @@ fn run() -> Result<()> {
         };
         (s, d)
     };
-    let summary = validate(&cfg, &vcfg, make, || bar.inc(1))?;
+    let summary = match (&selector, &driver) {
+        (Selector::Net(s), Driver::Net(d)) if hysteresis.is_none() && !sticky && args.lanes > 0 => {
+            validate_lockstep(&cfg, &vcfg, s, d, args.lanes, || bar.inc(1))?
+        }
+        _ => validate(&cfg, &vcfg, make, || bar.inc(1))?,
+    };
     bar.finish_and_clear();
     let provenance = shepherd_rl::provenance::Provenance::capture();
     let out = Summary {

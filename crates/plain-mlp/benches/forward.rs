@@ -8,8 +8,9 @@
 //!
 //! `cargo bench -p plain-mlp --bench forward`
 
+use criterion::Throughput;
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use plain_mlp::{Isa, PlainMlp, Scratch};
+use plain_mlp::{BatchScratch, Isa, PlainMlp, Scratch};
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -45,6 +46,50 @@ fn bench(c: &mut Criterion) {
                     )
                 })
             });
+        }
+    }
+    g.finish();
+
+    // 64 rows: one at a time (`rows`) against one batched call (`batch`), per row.
+    let mut g = c.benchmark_group("argmax64");
+    g.warm_up_time(Duration::from_millis(500));
+    g.measurement_time(Duration::from_secs(2));
+    g.throughput(Throughput::Elements(64));
+    for shape in [&[6, 128, 64, 25][..], &[14, 512, 256, 5]] {
+        let net = PlainMlp::seeded_uniform(shape, 7).unwrap();
+        let mut next = plain_mlp::lcg_uniform(11);
+        let xs: Vec<f32> = (0..64 * shape[0]).map(|_| next() * 100.0).collect();
+        let name = shape
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("-");
+        for isa in Isa::available() {
+            let mlp = net.clone().with_isa(isa).unwrap();
+            let mut scratch = Scratch::default();
+            let mut out = vec![0usize; 64];
+            g.bench_function(
+                BenchmarkId::new(format!("{name}/rows"), format!("{isa:?}")),
+                |b| {
+                    b.iter(|| {
+                        for (o, x) in out.iter_mut().zip(xs.chunks_exact(shape[0])) {
+                            *o = mlp.argmax_with(black_box(x), &mut scratch).unwrap();
+                        }
+                        black_box(&out);
+                    })
+                },
+            );
+            let mut bs = BatchScratch::default();
+            g.bench_function(
+                BenchmarkId::new(format!("{name}/batch"), format!("{isa:?}")),
+                |b| {
+                    b.iter(|| {
+                        mlp.argmax_batch_with(black_box(&xs), &mut out, &mut bs)
+                            .unwrap();
+                        black_box(&out);
+                    })
+                },
+            );
         }
     }
     g.finish();

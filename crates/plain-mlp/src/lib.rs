@@ -200,6 +200,17 @@ pub struct Scratch {
     val: Vec<f32>,
 }
 
+/// Reusable buffers for [`PlainMlp::forward_batch_with`].
+#[derive(Debug, Clone, Default)]
+pub struct BatchScratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+    idx: Vec<u32>,
+    val: Vec<f32>,
+    cnt: Vec<usize>,
+    cur: Vec<usize>,
+}
+
 impl PlainMlp {
     /// Builds a network; layers must chain and hold finite values.
     pub fn new(layers: Vec<Linear>, activation: Activation) -> Result<Self, MlpError> {
@@ -446,6 +457,90 @@ impl PlainMlp {
     /// Index of the largest output (the first one on ties).
     pub fn argmax(&self, x: &[f32]) -> Result<usize, MlpError> {
         self.argmax_with(x, &mut Scratch::default())
+    }
+
+    /// Forward pass of many inputs at once: `xs` holds `rows` inputs back to back
+    /// (`rows · input_dim` values), the result `rows · output_dim` outputs in the same order.
+    /// **Bit for bit what [`forward_with`](Self::forward_with) gives each row** (every output is
+    /// summed over the same inputs in the same order, separate multiplies and adds, the same
+    /// zero-skipping), only faster: each block of a layer's outputs is computed for every row
+    /// before the next block, so that block's weights are read from cache once per batch instead
+    /// of the whole matrix streaming through the cache once per row (the shipped selection
+    /// networks' 512 KiB middle layer does not fit a 512 KiB L2 beside everything else).
+    ///
+    /// ```
+    /// use plain_mlp::{BatchScratch, PlainMlp, Scratch};
+    /// let net = PlainMlp::seeded_uniform(&[3, 96, 2], 5).unwrap();
+    /// let xs = [0.5, -1.0, 2.0, 0.0, 0.0, 0.0, 9.0, 3.0, -7.0];
+    /// let ys = net.forward_batch_with(&xs, &mut BatchScratch::default()).unwrap().to_vec();
+    /// for (x, y) in xs.chunks(3).zip(ys.chunks(2)) {
+    ///     assert_eq!(net.forward_with(x, &mut Scratch::default()).unwrap(), y);
+    /// }
+    /// ```
+    pub fn forward_batch_with<'s>(
+        &self,
+        xs: &[f32],
+        scratch: &'s mut BatchScratch,
+    ) -> Result<&'s [f32], MlpError> {
+        let d = self.input_dim();
+        if !xs.len().is_multiple_of(d) {
+            return Err(MlpError::InputSize {
+                got: xs.len() % d,
+                expected: d,
+            });
+        }
+        let rows = xs.len() / d;
+        let mut a = std::mem::take(&mut scratch.a);
+        let mut b = std::mem::take(&mut scratch.b);
+        a.clear();
+        a.extend_from_slice(xs);
+        let last = self.layers.len() - 1;
+        for (k, (l, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+            b.clear();
+            for _ in 0..rows {
+                b.extend_from_slice(&l.bias);
+            }
+            affine_accumulate_rows(&mut b, &a, wt, l.in_dim, l.out_dim, self.isa, scratch);
+            if k != last {
+                self.activation.apply(&mut b);
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        scratch.a = a;
+        scratch.b = b;
+        Ok(&scratch.a[..])
+    }
+
+    /// The index of the largest output of each row of `xs` (the first one on ties) into `out`
+    /// (one per row), as [`argmax_with`](Self::argmax_with) gives them row by row, computed with
+    /// [`forward_batch_with`](Self::forward_batch_with).
+    ///
+    /// ```
+    /// use plain_mlp::{BatchScratch, PlainMlp};
+    /// let net = PlainMlp::seeded_uniform(&[2, 16, 4], 1).unwrap();
+    /// let xs = [1.0, 2.0, -3.0, 0.5];
+    /// let mut best = [0; 2];
+    /// net.argmax_batch_with(&xs, &mut best, &mut BatchScratch::default()).unwrap();
+    /// assert_eq!(best, [net.argmax(&xs[..2]).unwrap(), net.argmax(&xs[2..]).unwrap()]);
+    /// ```
+    pub fn argmax_batch_with(
+        &self,
+        xs: &[f32],
+        out: &mut [usize],
+        scratch: &mut BatchScratch,
+    ) -> Result<(), MlpError> {
+        let d = self.input_dim();
+        if xs.len() != out.len() * d {
+            return Err(MlpError::InputSize {
+                got: xs.len(),
+                expected: out.len() * d,
+            });
+        }
+        let ys = self.forward_batch_with(xs, scratch)?;
+        for (o, y) in out.iter_mut().zip(ys.chunks_exact(self.output_dim())) {
+            *o = argmax(y);
+        }
+        Ok(())
     }
 
     /// Loads a Linear stack from safetensors bytes.
@@ -808,6 +903,146 @@ fn affine_accumulate(
     }
 }
 
+/// `out[r][o] += Σ_i x[r][i]·wt[i][o]` for every row `r` (`x` is `rows × d`, `out`
+/// `rows × n`), each output summed over the row's non-zero inputs in index order, as
+/// [`affine_accumulate`] does one row: only the loops are reordered (block of outputs outside,
+/// rows inside), so each block's weights stay in cache across the rows. Each row's non-zero
+/// inputs are compacted once first (`idx`/`val`, `d` slots per row; `cnt` their number): a
+/// branch per input would mispredict here, where consecutive passes see different rows.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn affine_rows<const B: usize>(
+    out: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    d: usize,
+    n: usize,
+    idx: &mut Vec<u32>,
+    val: &mut Vec<f32>,
+    cnt: &mut Vec<usize>,
+    cur: &mut Vec<usize>,
+) {
+    let rows = x.len() / d;
+    if idx.len() < rows * d {
+        idx.resize(rows * d, 0);
+        val.resize(rows * d, 0.0);
+    }
+    cnt.clear();
+    for (r, xr) in x.chunks_exact(d).enumerate() {
+        let slots = r * d..(r + 1) * d;
+        cnt.push(compact_nonzero_portable(
+            xr,
+            &mut idx[slots.clone()],
+            &mut val[slots],
+            0,
+            0,
+        ));
+    }
+    // Blocks of B outputs × KT inputs (16 KiB of weights for B = KT = 64) stay in L1 while
+    // every row passes through them; each row's accumulators are reloaded per input tile, and
+    // the tiles go in input order, so each output still sums its inputs in index order.
+    const KT: usize = 64;
+    let full = n - n % B;
+    cur.clear();
+    cur.resize(rows, 0);
+    for c0 in (0..full).step_by(B) {
+        cur.iter_mut().for_each(|c| *c = 0);
+        for k1 in (KT..d + KT).step_by(KT) {
+            for (r, or) in out.chunks_exact_mut(n).enumerate() {
+                let (lo, k) = (cur[r], cnt[r]);
+                let (ir, vr) = (&idx[r * d..r * d + k], &val[r * d..r * d + k]);
+                let mut hi = lo;
+                while hi < k && (ir[hi] as usize) < k1 {
+                    hi += 1;
+                }
+                cur[r] = hi;
+                if hi == lo {
+                    continue;
+                }
+                let mut acc = [0.0f32; B];
+                acc.copy_from_slice(&or[c0..c0 + B]);
+                for (&i, &xi) in ir[lo..hi].iter().zip(&vr[lo..hi]) {
+                    let w0 = i as usize * n + c0;
+                    for (a, &w) in acc.iter_mut().zip(&wt[w0..w0 + B]) {
+                        *a += xi * w;
+                    }
+                }
+                or[c0..c0 + B].copy_from_slice(&acc);
+            }
+        }
+    }
+    if full < n {
+        for (r, or) in out.chunks_exact_mut(n).enumerate() {
+            let k = cnt[r];
+            let (ir, vr) = (&idx[r * d..r * d + k], &val[r * d..r * d + k]);
+            let tail = &mut or[full..];
+            for (&i, &xi) in ir.iter().zip(vr) {
+                let w0 = i as usize * n;
+                for (o, &w) in tail.iter_mut().zip(&wt[w0 + full..w0 + n]) {
+                    *o += xi * w;
+                }
+            }
+        }
+    }
+}
+
+/// The batched layer for `isa` (blocks of 64 outputs: 8 AVX registers, 4 AVX-512 ones; no FMA).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn affine_accumulate_rows(
+    out: &mut [f32],
+    x: &[f32],
+    wt: &[f32],
+    d: usize,
+    n: usize,
+    isa: Isa,
+    s: &mut BatchScratch,
+) {
+    debug_assert_eq!(wt.len(), d * n);
+    debug_assert_eq!(x.len() / d * n, out.len());
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx(
+            out: &mut [f32],
+            x: &[f32],
+            wt: &[f32],
+            d: usize,
+            n: usize,
+            s: &mut BatchScratch,
+        ) {
+            affine_rows::<64>(
+                out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
+            )
+        }
+        #[target_feature(enable = "avx512f")]
+        unsafe fn avx512(
+            out: &mut [f32],
+            x: &[f32],
+            wt: &[f32],
+            d: usize,
+            n: usize,
+            s: &mut BatchScratch,
+        ) {
+            affine_rows::<128>(
+                out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
+            )
+        }
+        match isa {
+            // SAFETY: `Isa::Avx`/`Isa::Avx512` come only from `Isa::available`, which found
+            // the feature on this CPU.
+            Isa::Avx512 => return unsafe { avx512(out, x, wt, d, n, s) },
+            Isa::Avx => return unsafe { avx(out, x, wt, d, n, s) },
+            Isa::Portable => {}
+        }
+    }
+    let _ = isa;
+    affine_rows::<64>(
+        out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
+    )
+}
+
 /// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): the deterministic stream behind
 /// [`PlainMlp::seeded_uniform`], for benchmark and test inputs (not a statistical RNG).
 ///
@@ -1022,6 +1257,60 @@ mod tests {
                 let k = compact_nonzero(&x, &mut idx, &mut val, isa);
                 let got: Vec<(u32, u32)> = idx[..k].iter().zip(&val[..k]).map(|(&i, v)| (i, v.to_bits())).collect();
                 proptest::prop_assert_eq!(&got, &want, "{:?}", isa);
+            }
+        }
+
+        /// The batched layer gives every row exactly the one-row kernel's sums (same bits, same
+        /// signs of zero), for widths and input counts on and off the block and tile sizes,
+        /// any number of rows, ReLU-like zeros, with every ISA.
+        #[test]
+        fn batched_rows_bit_identical(
+            d in 1usize..200,
+            n in 1usize..300,
+            rows in 0usize..9,
+            zeros in 0.0f64..1.0,
+            seed in 0u64..1000,
+        ) {
+            let mut next = lcg_uniform(seed);
+            let wt: Vec<f32> = (0..d * n).map(|_| next()).collect();
+            let bias: Vec<f32> = (0..n).map(|_| next()).collect();
+            let x: Vec<f32> = (0..rows * d)
+                .map(|_| if f64::from(next()) + 0.5 < zeros { 0.0 } else { next() * 100.0 })
+                .collect();
+            let (mut idx, mut val) = (Vec::new(), Vec::new());
+            for isa in Isa::available() {
+                let mut out: Vec<f32> = (0..rows).flat_map(|_| bias.iter().copied()).collect();
+                affine_accumulate_rows(&mut out, &x, &wt, d, n, isa, &mut BatchScratch::default());
+                for (r, xr) in x.chunks_exact(d).enumerate() {
+                    let mut want = bias.clone();
+                    affine_accumulate(&mut want, xr, &wt, isa, &mut idx, &mut val);
+                    let a: Vec<u32> = out[r * n..(r + 1) * n].iter().map(|v| v.to_bits()).collect();
+                    let b: Vec<u32> = want.iter().map(|v| v.to_bits()).collect();
+                    proptest::prop_assert_eq!(a, b, "{:?}, row {}", isa, r);
+                }
+            }
+        }
+
+        /// Whole networks: `forward_batch_with` and `argmax_batch_with` equal the row-by-row
+        /// forward, for every ISA.
+        #[test]
+        fn forward_batch_equals_rows(seed in 0u64..1000, rows in 1usize..40) {
+            let mlp = lcg_net(&[7, 150, 70, 5], seed);
+            let mut next = lcg_uniform(seed + 1);
+            let xs: Vec<f32> = (0..rows * 7).map(|_| next() * 60.0).collect();
+            for isa in Isa::available() {
+                let m = mlp.clone().with_isa(isa).unwrap();
+                let mut bs = BatchScratch::default();
+                let ys = m.forward_batch_with(&xs, &mut bs).unwrap().to_vec();
+                let mut best = vec![0; rows];
+                m.argmax_batch_with(&xs, &mut best, &mut bs).unwrap();
+                for (r, x) in xs.chunks_exact(7).enumerate() {
+                    let y = m.forward(x).unwrap();
+                    let a: Vec<u32> = y.iter().map(|v| v.to_bits()).collect();
+                    let b: Vec<u32> = ys[r * 5..(r + 1) * 5].iter().map(|v| v.to_bits()).collect();
+                    proptest::prop_assert_eq!(a, b);
+                    proptest::prop_assert_eq!(best[r], argmax(&y));
+                }
             }
         }
 

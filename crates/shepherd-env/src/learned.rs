@@ -48,6 +48,12 @@ impl MlpDriver {
     pub fn network(&self) -> &PlainMlp {
         &self.mlp
     }
+
+    /// The velocity command of greedy action `action` (what [`command`](DrivingController::command)
+    /// returns once the network has chosen it).
+    pub fn command_of(&self, action: usize) -> Vec2 {
+        driving_command(action, self.v_max_h).unwrap_or_else(|_| Vec2::zeros())
+    }
 }
 
 /// The driving observation `[T_x, T_y, V_x, V_y, H_x, H_y]` as f32.
@@ -66,7 +72,7 @@ pub fn driving_observation(herder: Vec2, target: Vec2, velocity: Vec2) -> [f32; 
 impl DrivingController for MlpDriver {
     fn command(&mut self, herder: Vec2, target: Vec2, velocity: Vec2) -> Vec2 {
         let a = self.action(&driving_observation(herder, target, velocity));
-        driving_command(a, self.v_max_h).unwrap_or_else(|_| Vec2::zeros())
+        self.command_of(a)
     }
 }
 

@@ -296,6 +296,13 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         }
     }
 
+    /// Whether the current step starts a selection window (the step index is a multiple of
+    /// `n_w`) of an episode that has not ended: when [`run_episode`](Self::run_episode) asks its
+    /// selector.
+    pub fn selection_due(&self) -> bool {
+        !self.needs_reset && self.k.is_multiple_of(self.cfg.selection_window)
+    }
+
     /// Whether the episode has ended (success or horizon).
     pub fn is_done(&self) -> bool {
         self.needs_reset
@@ -432,6 +439,44 @@ impl<D: DrivingController> ShepherdingEnv<D> {
                 None => self.driver.idle(h, &params),
             };
         }
+        self.step_controlled(choices)
+    }
+
+    /// [`advance`](Self::advance) with the herders' velocity commands given instead of asked of
+    /// the driving controller: `controls[j]` is herder `j`'s (bounded by `V_max,H` as every
+    /// command is), `choices[j]` its target, recorded for the cooperation metric. For callers
+    /// that compute the commands of many environments at once (one batched driving forward, as
+    /// [`validate_lockstep`](crate::validate_lockstep) does); with the commands `advance` would
+    /// compute, the same step.
+    pub fn advance_with_controls(
+        &mut self,
+        choices: &[Option<usize>],
+        controls: &[Vec2],
+    ) -> Result<f64, EnvError> {
+        if self.needs_reset {
+            return Err(EnvError::NeedsReset);
+        }
+        for got in [choices.len(), controls.len()] {
+            if got != self.cfg.herders {
+                return Err(EnvError::ActionCount {
+                    expected: self.cfg.herders,
+                    got,
+                });
+            }
+        }
+        if let Some(&i) = choices.iter().flatten().find(|&&i| i >= self.cfg.targets) {
+            return Err(EnvError::Action {
+                action: i,
+                n_actions: self.cfg.targets,
+            });
+        }
+        self.controls.copy_from_slice(controls);
+        self.step_controlled(choices)
+    }
+
+    /// The step itself, with `self.controls` set.
+    fn step_controlled(&mut self, choices: &[Option<usize>]) -> Result<f64, EnvError> {
+        let params = *self.sim.params();
         self.sim
             .step(&mut self.state, &self.controls, &mut self.rng)?;
         self.k += 1;

@@ -144,6 +144,18 @@ pub fn validation_episode<S: TargetSelector, D: DrivingController>(
     mut selector: S,
     driver: D,
 ) -> Result<EpisodeRecord, EnvError> {
+    episode_env(cfg, v, i, driver)?.run_episode(&mut selector, i)
+}
+
+/// The environment of episode `i` of the validation run `v`, reset to its initial conditions
+/// (engine, trajectory capture, robustness draw and random stream as
+/// [`validation_episode`] sets them).
+pub(crate) fn episode_env<D: DrivingController>(
+    cfg: &EnvConfig,
+    v: &ValidationConfig,
+    i: u64,
+    driver: D,
+) -> Result<ShepherdingEnv<D>, EnvError> {
     let mut env = ShepherdingEnv::new(*cfg, driver)?;
     env.set_engine(v.engine);
     if i < v.capture_episodes {
@@ -157,7 +169,7 @@ pub fn validation_episode<S: TargetSelector, D: DrivingController>(
         crate::rng::stream::ROBUST_VALIDATION,
     )?;
     env.reset_with(episode_rng(v.seed, i), params)?;
-    env.run_episode(&mut selector, i)
+    Ok(env)
 }
 
 /// Runs `v.episodes` episodes of `cfg`, each with a fresh `(selector, driver)` from `make(i)`
@@ -197,6 +209,31 @@ where
     F: Fn(u64) -> (S, D) + Sync,
     P: Fn() + Sync,
 {
+    check_run(cfg, v)?;
+    let start = Instant::now();
+    let run = |i: u64| -> Result<EpisodeRecord, EnvError> {
+        let (selector, driver) = make(i);
+        let rec = validation_episode(cfg, v, i, selector, driver)?;
+        progress();
+        Ok(rec)
+    };
+    let records: Result<Vec<EpisodeRecord>, EnvError> = if v.threads == 0 {
+        (0..v.episodes).into_par_iter().map(run).collect()
+    } else {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(v.threads)
+            .build()
+            .map_err(|e| crate::error::config("threads", e.to_string()))?
+            .install(|| (0..v.episodes).into_par_iter().map(run).collect())
+    };
+    Ok(ValidationSummary::from_records(
+        records?,
+        start.elapsed().as_secs_f64(),
+    ))
+}
+
+/// The checks of a validation run's configuration ([`validate`]'s errors).
+pub(crate) fn check_run(cfg: &EnvConfig, v: &ValidationConfig) -> Result<(), EnvError> {
     cfg.validate()?;
     if v.episodes == 0 {
         return Err(crate::error::config(
@@ -221,24 +258,5 @@ where
             format!("relative std must be >= 0, got {r}"),
         ));
     }
-    let start = Instant::now();
-    let run = |i: u64| -> Result<EpisodeRecord, EnvError> {
-        let (selector, driver) = make(i);
-        let rec = validation_episode(cfg, v, i, selector, driver)?;
-        progress();
-        Ok(rec)
-    };
-    let records: Result<Vec<EpisodeRecord>, EnvError> = if v.threads == 0 {
-        (0..v.episodes).into_par_iter().map(run).collect()
-    } else {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(v.threads)
-            .build()
-            .map_err(|e| crate::error::config("threads", e.to_string()))?
-            .install(|| (0..v.episodes).into_par_iter().map(run).collect())
-    };
-    Ok(ValidationSummary::from_records(
-        records?,
-        start.elapsed().as_secs_f64(),
-    ))
+    Ok(())
 }
