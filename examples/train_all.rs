@@ -33,7 +33,8 @@ use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, validate,
+    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, lockstep,
+    validate, validate_lockstep,
 };
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::provenance::Provenance;
@@ -252,7 +253,7 @@ fn run() -> Result<()> {
                     };
                     let sel = MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?;
                     let d = driver()?;
-                    validate(&cfg, &v, |_| (sel.clone(), d.clone()), || {})?
+                    validate_lockstep(&cfg, &v, &sel, &d, lockstep::DEFAULT_LANES, || {})?
                 }
             };
             let tau = s

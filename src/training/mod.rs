@@ -642,7 +642,7 @@ fn run_selection(
     train_with_driver(args, cfg, driver, provenance, resumed, stop)
 }
 
-fn train_with_driver<D: DrivingController + Clone + Sync>(
+fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     args: &SelectionArgs,
     cfg: EnvConfig,
     driver: D,
@@ -991,6 +991,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = export(&agent)?;
             let net = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
+            let net_plain = net.clone();
+            let hysteresis_free = args.eval_switch_margin.is_none();
             let hysteresis = args
                 .eval_switch_margin
                 .map(|x| HysteresisSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat, x))
@@ -1009,7 +1011,19 @@ fn train_with_driver<D: DrivingController + Clone + Sync>(
                 threads: 1,
                 ..ValidationConfig::default()
             };
-            let s = validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?;
+            // A plain learned pair runs in lockstep (the same records, batched forwards).
+            let mlp_driver = (&driver as &dyn std::any::Any).downcast_ref::<MlpDriver>();
+            let s = match mlp_driver {
+                Some(d) if hysteresis_free && !sticky => crate::env::validate_lockstep(
+                    &eval_cfg,
+                    &v,
+                    &net_plain,
+                    d,
+                    crate::env::lockstep::DEFAULT_LANES,
+                    || {},
+                )?,
+                _ => validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?,
+            };
             state
                 .evals
                 .push((ep + 1, s.success_rate, finite(s.settling_time_mean), s.cm));

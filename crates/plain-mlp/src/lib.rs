@@ -180,9 +180,27 @@ impl Linear {
 pub struct PlainMlp {
     layers: Vec<Linear>,
     transposed: Vec<Vec<f32>>,
+    /// Each layer's full blocks of [`PANEL`] outputs, block by block (`[block][in][PANEL]`): the
+    /// batched forward's layout, where a tile of inputs of one block is contiguous.
+    panels: Vec<Vec<f32>>,
     activation: Activation,
     max_width: usize,
     isa: Isa,
+}
+
+/// Outputs per block of the batched forward (8 AVX / 4 AVX-512 registers of accumulators).
+const PANEL: usize = 64;
+
+/// `wt` (`[in][out]`, `d` inputs, `n` outputs) re-laid out as the batched forward's panels.
+fn panels_of(wt: &[f32], d: usize, n: usize) -> Vec<f32> {
+    let full = n - n % PANEL;
+    let mut p = Vec::with_capacity(d * full);
+    for c0 in (0..full).step_by(PANEL) {
+        for i in 0..d {
+            p.extend_from_slice(&wt[i * n + c0..i * n + c0 + PANEL]);
+        }
+    }
+    p
 }
 
 impl PartialEq for PlainMlp {
@@ -206,9 +224,7 @@ pub struct BatchScratch {
     a: Vec<f32>,
     b: Vec<f32>,
     idx: Vec<u32>,
-    val: Vec<f32>,
     cnt: Vec<usize>,
-    cur: Vec<usize>,
 }
 
 impl PlainMlp {
@@ -239,6 +255,11 @@ impl PlainMlp {
                 t
             })
             .collect();
+        let panels = layers
+            .iter()
+            .zip(&transposed)
+            .map(|(l, t): (&Linear, &Vec<f32>)| panels_of(t, l.in_dim, l.out_dim))
+            .collect();
         let max_width = layers
             .iter()
             .map(|l| l.out_dim.max(l.in_dim))
@@ -247,6 +268,7 @@ impl PlainMlp {
         Ok(PlainMlp {
             layers,
             transposed,
+            panels,
             activation,
             max_width,
             isa: Isa::detected(),
@@ -495,12 +517,20 @@ impl PlainMlp {
         a.clear();
         a.extend_from_slice(xs);
         let last = self.layers.len() - 1;
-        for (k, (l, wt)) in self.layers.iter().zip(&self.transposed).enumerate() {
+        for (k, ((l, wt), panel)) in self
+            .layers
+            .iter()
+            .zip(&self.transposed)
+            .zip(&self.panels)
+            .enumerate()
+        {
             b.clear();
             for _ in 0..rows {
                 b.extend_from_slice(&l.bias);
             }
-            affine_accumulate_rows(&mut b, &a, wt, l.in_dim, l.out_dim, self.isa, scratch);
+            affine_accumulate_rows(
+                &mut b, &a, wt, panel, l.in_dim, l.out_dim, self.isa, scratch,
+            );
             if k != last {
                 self.activation.apply(&mut b);
             }
@@ -906,64 +936,70 @@ fn affine_accumulate(
 /// `out[r][o] += Σ_i x[r][i]·wt[i][o]` for every row `r` (`x` is `rows × d`, `out`
 /// `rows × n`), each output summed over the row's non-zero inputs in index order, as
 /// [`affine_accumulate`] does one row: only the loops are reordered (block of outputs outside,
-/// rows inside), so each block's weights stay in cache across the rows. Each row's non-zero
-/// inputs are compacted once first (`idx`/`val`, `d` slots per row; `cnt` their number): a
-/// branch per input would mispredict here, where consecutive passes see different rows.
+/// rows inside), so each block's weights stay in cache across the rows. The full blocks read
+/// `panel` ([`panels_of`]`(wt)`), the last `n % PANEL` outputs `wt`. Each row's non-zero
+/// inputs are listed once first (`idx`, `d` slots per row; `cnt` where each tile starts): a branch per
+/// input would mispredict here, where consecutive passes see different rows.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn affine_rows<const B: usize>(
+fn affine_rows<const SSE: bool>(
     out: &mut [f32],
     x: &[f32],
     wt: &[f32],
+    panel: &[f32],
     d: usize,
     n: usize,
     idx: &mut Vec<u32>,
-    val: &mut Vec<f32>,
     cnt: &mut Vec<usize>,
-    cur: &mut Vec<usize>,
 ) {
+    const B: usize = PANEL;
     let rows = x.len() / d;
     if idx.len() < rows * d {
         idx.resize(rows * d, 0);
-        val.resize(rows * d, 0.0);
     }
-    cnt.clear();
-    for (r, xr) in x.chunks_exact(d).enumerate() {
-        let slots = r * d..(r + 1) * d;
-        cnt.push(compact_nonzero_portable(
-            xr,
-            &mut idx[slots.clone()],
-            &mut val[slots],
-            0,
-            0,
-        ));
-    }
-    // Blocks of B outputs × KT inputs (16 KiB of weights for B = KT = 64) stay in L1 while
-    // every row passes through them; each row's accumulators are reloaded per input tile, and
+    // Tiles of KT inputs of one block (16 KiB of contiguous panel for KT = 64) stay in L1
+    // while every row passes through them; each row's accumulators are reloaded per tile, and
     // the tiles go in input order, so each output still sums its inputs in index order.
+    // `cnt[r · (tiles + 1) + t]`: how many of row r's non-zero inputs come before tile t.
     const KT: usize = 64;
+    let tiles = d.div_ceil(KT);
+    cnt.clear();
+    for (xr, ir) in x.chunks_exact(d).zip(idx.chunks_exact_mut(d)) {
+        let mut k = 0;
+        for (t, xt) in xr.chunks(KT).enumerate() {
+            cnt.push(k);
+            #[cfg(target_arch = "x86_64")]
+            if SSE {
+                // SAFETY: `SSE` is set only by the AVX and AVX-512 callers, whose CPUs have
+                // SSSE3; `xt` is the slice of `xr` from `t · KT`, and `ir` has `d` slots.
+                k = unsafe { compact_tile_sse(xt, (t * KT) as u32, ir, k) };
+                continue;
+            }
+            for (i, &xi) in xt.iter().enumerate() {
+                ir[k] = (t * KT + i) as u32;
+                k += (xi != 0.0) as usize;
+            }
+        }
+        cnt.push(k);
+    }
     let full = n - n % B;
-    cur.clear();
-    cur.resize(rows, 0);
-    for c0 in (0..full).step_by(B) {
-        cur.iter_mut().for_each(|c| *c = 0);
-        for k1 in (KT..d + KT).step_by(KT) {
+    for (b, c0) in (0..full).step_by(B).enumerate() {
+        let pb = &panel[b * d * B..(b + 1) * d * B];
+        for t in 0..tiles {
             for (r, or) in out.chunks_exact_mut(n).enumerate() {
-                let (lo, k) = (cur[r], cnt[r]);
-                let (ir, vr) = (&idx[r * d..r * d + k], &val[r * d..r * d + k]);
-                let mut hi = lo;
-                while hi < k && (ir[hi] as usize) < k1 {
-                    hi += 1;
-                }
-                cur[r] = hi;
+                let c = &cnt[r * (tiles + 1)..];
+                let (lo, hi) = (c[t], c[t + 1]);
                 if hi == lo {
                     continue;
                 }
+                let ir = &idx[r * d + lo..r * d + hi];
+                let xr = &x[r * d..(r + 1) * d];
                 let mut acc = [0.0f32; B];
                 acc.copy_from_slice(&or[c0..c0 + B]);
-                for (&i, &xi) in ir[lo..hi].iter().zip(&vr[lo..hi]) {
-                    let w0 = i as usize * n + c0;
-                    for (a, &w) in acc.iter_mut().zip(&wt[w0..w0 + B]) {
+                for &i in ir {
+                    let i = i as usize;
+                    let xi = xr[i];
+                    for (a, &w) in acc.iter_mut().zip(&pb[i * B..i * B + B]) {
                         *a += xi * w;
                     }
                 }
@@ -973,17 +1009,79 @@ fn affine_rows<const B: usize>(
     }
     if full < n {
         for (r, or) in out.chunks_exact_mut(n).enumerate() {
-            let k = cnt[r];
-            let (ir, vr) = (&idx[r * d..r * d + k], &val[r * d..r * d + k]);
+            let ir = &idx[r * d..r * d + cnt[r * (tiles + 1) + tiles]];
+            let xr = &x[r * d..(r + 1) * d];
             let tail = &mut or[full..];
-            for (&i, &xi) in ir.iter().zip(vr) {
-                let w0 = i as usize * n;
-                for (o, &w) in tail.iter_mut().zip(&wt[w0 + full..w0 + n]) {
+            for &i in ir {
+                let (i, xi) = (i as usize, xr[i as usize]);
+                for (o, &w) in tail.iter_mut().zip(&wt[i * n + full..i * n + n]) {
                     *o += xi * w;
                 }
             }
         }
     }
+}
+
+/// `SHUFFLE[m]`: the `pshufb` control that packs the 32-bit lanes whose bits are set in the
+/// 4-bit mask `m` to the front, in lane order.
+#[cfg(target_arch = "x86_64")]
+const SHUFFLE: [[u8; 16]; 16] = {
+    let mut t = [[0x80u8; 16]; 16];
+    let mut m = 0;
+    while m < 16 {
+        let (mut lane, mut out) = (0, 0);
+        while lane < 4 {
+            if m & (1 << lane) != 0 {
+                let mut b = 0;
+                while b < 4 {
+                    t[m][out * 4 + b] = (lane * 4 + b) as u8;
+                    b += 1;
+                }
+                out += 1;
+            }
+            lane += 1;
+        }
+        m += 1;
+    }
+    t
+};
+
+/// Appends to `ir` from position `k` the indices `first + i` of the non-zero entries of `xt`
+/// (NaN counts as non-zero, as `xi != 0.0` does), four at a time without a branch, and returns
+/// the new count: the scalar loop's result.
+///
+/// # Safety
+/// The CPU must have SSSE3, and `ir` must have room for `k + xt.len()` values (true when `ir`
+/// is a row's `d` slots and `k` counts the row's inputs before `xt`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn compact_tile_sse(xt: &[f32], first: u32, ir: &mut [u32], mut k: usize) -> usize {
+    use std::arch::x86_64::*;
+    debug_assert!(ir.len() >= k + xt.len());
+    let quads = xt.len() / 4;
+    let f = first as i32;
+    let mut lanes = _mm_setr_epi32(f, f + 1, f + 2, f + 3);
+    let four = _mm_set1_epi32(4);
+    let zero = _mm_setzero_ps();
+    for q in 0..quads {
+        // SAFETY: `4q + 4 <= xt.len()`; the store writes 4 values at `k <= k0 + 4q`, within
+        // the `k0 + xt.len()` slots the caller guarantees.
+        unsafe {
+            let v = _mm_loadu_ps(xt.as_ptr().add(4 * q));
+            let m = _mm_movemask_ps(_mm_cmpneq_ps(v, zero)) as usize;
+            let control = _mm_loadu_si128(SHUFFLE[m].as_ptr().cast());
+            let packed = _mm_shuffle_epi8(lanes, control);
+            _mm_storeu_si128(ir.as_mut_ptr().add(k).cast(), packed);
+            k += m.count_ones() as usize;
+        }
+        lanes = _mm_add_epi32(lanes, four);
+    }
+    for (i, &xi) in xt.iter().enumerate().skip(4 * quads) {
+        ir[k] = first + i as u32;
+        k += (xi != 0.0) as usize;
+    }
+    k
 }
 
 /// The batched layer for `isa` (blocks of 64 outputs: 8 AVX registers, 4 AVX-512 ones; no FMA).
@@ -993,6 +1091,7 @@ fn affine_accumulate_rows(
     out: &mut [f32],
     x: &[f32],
     wt: &[f32],
+    panel: &[f32],
     d: usize,
     n: usize,
     isa: Isa,
@@ -1008,39 +1107,36 @@ fn affine_accumulate_rows(
             out: &mut [f32],
             x: &[f32],
             wt: &[f32],
+            panel: &[f32],
             d: usize,
             n: usize,
             s: &mut BatchScratch,
         ) {
-            affine_rows::<64>(
-                out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
-            )
+            affine_rows::<true>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
         }
         #[target_feature(enable = "avx512f")]
+        #[allow(clippy::too_many_arguments)]
         unsafe fn avx512(
             out: &mut [f32],
             x: &[f32],
             wt: &[f32],
+            panel: &[f32],
             d: usize,
             n: usize,
             s: &mut BatchScratch,
         ) {
-            affine_rows::<128>(
-                out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
-            )
+            affine_rows::<true>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
         }
         match isa {
             // SAFETY: `Isa::Avx`/`Isa::Avx512` come only from `Isa::available`, which found
             // the feature on this CPU.
-            Isa::Avx512 => return unsafe { avx512(out, x, wt, d, n, s) },
-            Isa::Avx => return unsafe { avx(out, x, wt, d, n, s) },
+            Isa::Avx512 => return unsafe { avx512(out, x, wt, panel, d, n, s) },
+            Isa::Avx => return unsafe { avx(out, x, wt, panel, d, n, s) },
             Isa::Portable => {}
         }
     }
     let _ = isa;
-    affine_rows::<64>(
-        out, x, wt, d, n, &mut s.idx, &mut s.val, &mut s.cnt, &mut s.cur,
-    )
+    affine_rows::<false>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
 }
 
 /// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): the deterministic stream behind
@@ -1262,7 +1358,7 @@ mod tests {
 
         /// The batched layer gives every row exactly the one-row kernel's sums (same bits, same
         /// signs of zero), for widths and input counts on and off the block and tile sizes,
-        /// any number of rows, ReLU-like zeros, with every ISA.
+        /// any number of rows, ReLU-like zeros of both signs, with every ISA.
         #[test]
         fn batched_rows_bit_identical(
             d in 1usize..200,
@@ -1275,12 +1371,12 @@ mod tests {
             let wt: Vec<f32> = (0..d * n).map(|_| next()).collect();
             let bias: Vec<f32> = (0..n).map(|_| next()).collect();
             let x: Vec<f32> = (0..rows * d)
-                .map(|_| if f64::from(next()) + 0.5 < zeros { 0.0 } else { next() * 100.0 })
+                .map(|_| if f64::from(next()) + 0.5 < zeros { if next() < 0.0 { -0.0 } else { 0.0 } } else { next() * 100.0 })
                 .collect();
             let (mut idx, mut val) = (Vec::new(), Vec::new());
             for isa in Isa::available() {
                 let mut out: Vec<f32> = (0..rows).flat_map(|_| bias.iter().copied()).collect();
-                affine_accumulate_rows(&mut out, &x, &wt, d, n, isa, &mut BatchScratch::default());
+                affine_accumulate_rows(&mut out, &x, &wt, &panels_of(&wt, d, n), d, n, isa, &mut BatchScratch::default());
                 for (r, xr) in x.chunks_exact(d).enumerate() {
                     let mut want = bias.clone();
                     affine_accumulate(&mut want, xr, &wt, isa, &mut idx, &mut val);

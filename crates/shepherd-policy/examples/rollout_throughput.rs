@@ -6,6 +6,7 @@
 //! times so both see the same machine.
 //!
 //! `cargo run --release -p shepherd-policy --example rollout_throughput -- --scenario 2h5t --episodes 64`
+//! (also `--lanes N`, `--repeats N`, `--horizon N`, `--mode one-at-a-time|lockstep|both`)
 use std::time::Instant;
 
 use shepherd_env::plain_mlp::Isa;
@@ -39,6 +40,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let lanes: usize = arg(&args, "--lanes", 32);
     let repeats: usize = arg(&args, "--repeats", 3);
     let horizon: u64 = arg(&args, "--horizon", 0);
+    // `both` (default), or only `one-at-a-time` / `lockstep` (for a profiler).
+    let only: String = arg(&args, "--mode", "both".to_string());
     let mut cfg = Scenario::parse(&scenario)?.config();
     if horizon > 0 {
         cfg.horizon = horizon;
@@ -56,6 +59,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut reference = None;
     for rep in 0..repeats {
         for mode in ["one-at-a-time", "lockstep"] {
+            if only != "both" && only != mode {
+                continue;
+            }
             let (t0, c0) = (Instant::now(), cpu_ns());
             let s = if mode == "lockstep" {
                 validate_lockstep(&cfg, &v, &sel, &drv, lanes, || {})?
