@@ -54,6 +54,11 @@ struct Args {
     /// Also record 2h5t episodes (the paper's sensing) each round, this many.
     #[arg(long, default_value_t = 0)]
     episodes_2h5t: u64,
+    /// The 2h5t episodes' teacher, if not --teacher: a selector name, `learned` (the shipped
+    /// cooperative network) or a selection network's .safetensors file. With a network the 2h5t
+    /// episodes list the sensed targets in the paper's (index) order, the network's own.
+    #[arg(long)]
+    teacher_2h5t: Option<String>,
     /// Episodes recorded per round and disc radius.
     #[arg(long, default_value_t = 8)]
     episodes_per_round: u64,
@@ -164,17 +169,25 @@ fn run() -> Result<()> {
                 env,
                 episodes_per_round: args.episodes_per_round,
                 record_every: args.record_every,
+                teacher: None,
             }
         })
         .collect();
     if args.episodes_2h5t > 0 {
         let mut env = Scenario::Cooperative2h5t.config();
         env.model = base.model;
-        env.target_order = base.target_order;
+        let network_teacher = args
+            .teacher_2h5t
+            .as_deref()
+            .is_some_and(|t| shepherd_rl::policy::SelectorKind::parse(t).is_err());
+        if !network_teacher {
+            env.target_order = base.target_order;
+        }
         scenarios.push(ImitationScenario {
             env,
             episodes_per_round: args.episodes_2h5t,
             record_every: 2,
+            teacher: args.teacher_2h5t.clone(),
         });
     }
     let cfg = ImitationConfig {

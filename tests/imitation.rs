@@ -17,6 +17,7 @@ fn tiny(threads: usize) -> ImitationConfig {
             env,
             episodes_per_round: 3,
             record_every: 2,
+            teacher: None,
         }],
         rounds: 2,
         epochs: 6,
@@ -87,6 +88,11 @@ fn imitation_refuses_bad_configs_by_field() {
                 ..tiny(1)
             },
         ),
+        ("scenarios[0].teacher", {
+            let mut c = tiny(1);
+            c.scenarios[0].teacher = Some("/nonexistent/teacher.safetensors".into());
+            c
+        }),
     ];
     for (field, cfg) in cases {
         let e = imitate(&cfg, &driver, |_, _| Ok(true))
@@ -94,4 +100,30 @@ fn imitation_refuses_bad_configs_by_field() {
             .to_string();
         assert!(e.contains(field), "{field}: {e}");
     }
+}
+
+/// A network teacher on one scenario: the student copies the shipped cooperative network at
+/// 2h5t (its own sensing and order) while the rule teaches the other scenario.
+#[test]
+fn a_network_teacher_is_imitated_on_its_scenario() {
+    let driver = pretrained::driver().expect("the shipped driving network");
+    let mut cfg = tiny(1);
+    let mut env = Scenario::Cooperative2h5t.config();
+    env.horizon = 300;
+    cfg.scenarios.push(ImitationScenario {
+        env,
+        episodes_per_round: 2,
+        record_every: 1,
+        teacher: Some("learned".into()),
+    });
+    cfg.hidden = vec![64];
+    cfg.epochs = 20;
+    let mut reports = Vec::new();
+    imitate(&cfg, &driver, |r, _| {
+        reports.push(r.clone());
+        Ok(true)
+    })
+    .unwrap();
+    assert_eq!(reports[0].episode_steps.len(), 2);
+    assert!(reports[1].train_accuracy > 0.7, "{:?}", reports[1]);
 }

@@ -42,6 +42,26 @@ pub struct ImitationScenario {
     pub episodes_per_round: u64,
     /// Record every this many steps (all herders' observations at that step).
     pub record_every: u64,
+    /// This scenario's teacher, if not [`ImitationConfig::teacher`]: a [`SelectorKind`] name,
+    /// `learned` (the shipped cooperative network) or a selection network's `.safetensors`
+    /// file (not in the paper: a network teacher makes the student copy that network here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<String>,
+}
+
+/// The teacher named `name` (see [`ImitationScenario::teacher`]) for episodes of `env`.
+fn build_teacher(name: &str, env: &EnvConfig, seed: u64) -> Result<Box<dyn TargetSelector>> {
+    if let Ok(kind) = SelectorKind::parse(name) {
+        return Ok(kind.build(seed));
+    }
+    let net = if name == "learned" {
+        crate::policy::pretrained::cooperative_network()?
+    } else {
+        PlainMlp::from_safetensors_file(name).map_err(|e| {
+            anyhow::anyhow!("teacher '{name}': not a selector name, `learned` or a network ({e})")
+        })?
+    };
+    Ok(Box::new(MlpSelector::new(net, env.n_hat, env.m_hat)?))
 }
 
 /// What [`imitate`] does.
@@ -82,6 +102,7 @@ impl Default for ImitationConfig {
                 env,
                 episodes_per_round: 8,
                 record_every: 10,
+                teacher: None,
             }],
             teacher: "local-voronoi".into(),
             rounds: 4,
@@ -127,6 +148,12 @@ impl ImitationConfig {
             bail!("scenarios: at most 16, got {}", self.scenarios.len());
         }
         SelectorKind::parse(&self.teacher).map_err(|e| anyhow::anyhow!("teacher: {e}"))?;
+        for (k, s) in self.scenarios.iter().enumerate() {
+            if let Some(t) = &s.teacher {
+                build_teacher(t, &s.env, 0)
+                    .map_err(|e| anyhow::anyhow!("scenarios[{k}].teacher: {e}"))?;
+            }
+        }
         if self.rounds == 0 || self.rounds > 1000 {
             bail!("rounds must be in 1..=1000, got {}", self.rounds);
         }
@@ -270,7 +297,11 @@ fn record_episode(
         selection_window: 1,
         ..s.env
     };
-    let teacher = SelectorKind::parse(&cfg.teacher)?.build(cfg.seed ^ e);
+    let teacher = build_teacher(
+        s.teacher.as_deref().unwrap_or(&cfg.teacher),
+        &env_cfg,
+        cfg.seed ^ e,
+    )?;
     let student = student
         .map(|n| MlpSelector::new(n.clone(), env_cfg.n_hat, env_cfg.m_hat))
         .transpose()?;
