@@ -75,6 +75,10 @@ struct Args {
     /// same statistics within sampling noise (docs/PERFORMANCE.md).
     #[arg(long, default_value = "exact")]
     engine: String,
+    /// Episodes in flight per unit for the learned pair (lockstep, batched forwards, the same
+    /// results); 0 runs them one at a time.
+    #[arg(long, default_value_t = shepherd_rl::env::lockstep::DEFAULT_LANES)]
+    lanes: usize,
     /// The CI grid: n ∈ {1, 2, 4}, m ∈ {2, 5, 10}, 4 episodes, N_h 4000.
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -234,6 +238,7 @@ fn grid(args: &Args) -> Result<GridConfig> {
         sensing: Sensing::parse(&args.sensing)?,
         chunk: args.chunk,
         engine: shepherd_rl::cli::parse_engine(&args.engine)?,
+        lanes: args.lanes,
     };
     if args.quick {
         g.herders = vec![1, 2, 4];

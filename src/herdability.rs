@@ -137,6 +137,15 @@ pub struct GridConfig {
     /// the same statistics within sampling noise, not the same bits).
     #[serde(default)]
     pub engine: crate::sim::Engine,
+    /// Episodes in flight per unit for the learned pair (selection and driving networks): they
+    /// run in lockstep with batched forwards, the same results
+    /// ([`validate_lockstep`](crate::env::validate_lockstep)); 0 runs them one at a time.
+    #[serde(default = "default_lanes")]
+    pub lanes: usize,
+}
+
+fn default_lanes() -> usize {
+    crate::env::lockstep::DEFAULT_LANES
 }
 
 impl Default for GridConfig {
@@ -159,6 +168,7 @@ impl Default for GridConfig {
             sensing: Sensing::Nearest,
             chunk: 10,
             engine: crate::sim::Engine::Exact,
+            lanes: default_lanes(),
         }
     }
 }
@@ -588,6 +598,28 @@ impl Policy {
         Ok((selector, driver))
     }
 
+    /// The plain learned pair, when both layers are networks: such cells run in lockstep.
+    fn learned_pair(
+        &self,
+        nets: Option<&Networks>,
+        cfg: &EnvConfig,
+    ) -> Result<Option<(MlpSelector, MlpDriver)>, HerdabilityError> {
+        if self.selector != SelectorChoice::Learned || self.driver != DriverChoice::Learned {
+            return Ok(None);
+        }
+        let nets = nets
+            .ok_or_else(|| config_err("policies", "a learned policy needs the shipped networks"))?;
+        let net = if cfg.n_hat >= 2 {
+            &nets.cooperative
+        } else {
+            &nets.selection
+        };
+        Ok(Some((
+            MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?,
+            MlpDriver::new(nets.driving.clone(), cfg.model.v_max_h)?,
+        )))
+    }
+
     fn needs_networks(&self) -> bool {
         self.selector == SelectorChoice::Learned || self.driver == DriverChoice::Learned
     }
@@ -696,7 +728,61 @@ pub fn run_shard(
                 episodes: f.episodes,
             });
         }
+        // Writes the unit's file (atomically) and reports it.
+        let finish = |result: UnitResult| -> Result<UnitResult, HerdabilityError> {
+            if let Some(p) = &path {
+                let file = UnitFile {
+                    env: cfg,
+                    engine: grid.engine,
+                    policy: key.policy.clone(),
+                    seed: grid.seed,
+                    first: unit.first,
+                    count: unit.count,
+                    episodes: result.episodes.clone(),
+                };
+                let bytes = serde_json::to_vec(&file).map_err(|e| io_err(p, e))?;
+                crate::dqn::checkpoint::write_atomic(p, &bytes).map_err(|e| io_err(p, e))?;
+            }
+            progress(unit.count);
+            Ok(result)
+        };
         let nets_ref = nets.as_ref();
+        if let Some((sel, drv)) = policy
+            .learned_pair(nets_ref, &cfg)?
+            .filter(|_| grid.lanes > 0)
+        {
+            // Lockstep (the same records as one at a time); each episode's wall time is the
+            // unit's in proportion to its steps.
+            let start = Instant::now();
+            let range = unit.first..unit.first + unit.count;
+            let mut recs = crate::env::lockstep::lockstep_episodes(
+                &cfg,
+                &vcfg,
+                &sel,
+                &drv,
+                range,
+                grid.lanes,
+                &|| {},
+            )?;
+            recs.sort_by_key(|r| r.episode);
+            let wall = start.elapsed().as_secs_f64();
+            let steps: u64 = recs.iter().map(|r| r.steps).sum::<u64>().max(1);
+            let episodes = recs
+                .iter()
+                .map(|rec| EpisodeResult {
+                    episode: rec.episode,
+                    settling_time: rec.settling_time,
+                    cm: rec.cm,
+                    steps: rec.steps,
+                    wall_s: wall * rec.steps as f64 / steps as f64,
+                })
+                .collect();
+            return finish(UnitResult {
+                cell: key.clone(),
+                unit: *unit,
+                episodes,
+            });
+        }
         let episodes: Result<Vec<EpisodeResult>, HerdabilityError> = (unit.first
             ..unit.first + unit.count)
             .into_par_iter()
@@ -713,26 +799,11 @@ pub fn run_shard(
                 })
             })
             .collect();
-        let result = UnitResult {
+        finish(UnitResult {
             cell: key.clone(),
             unit: *unit,
             episodes: episodes?,
-        };
-        if let Some(p) = &path {
-            let file = UnitFile {
-                env: cfg,
-                engine: grid.engine,
-                policy: key.policy.clone(),
-                seed: grid.seed,
-                first: unit.first,
-                count: unit.count,
-                episodes: result.episodes.clone(),
-            };
-            let bytes = serde_json::to_vec(&file).map_err(|e| io_err(p, e))?;
-            crate::dqn::checkpoint::write_atomic(p, &bytes).map_err(|e| io_err(p, e))?;
-        }
-        progress(unit.count);
-        Ok(result)
+        })
     };
     let units: Result<Vec<UnitResult>, HerdabilityError> = mine.par_iter().map(run_unit).collect();
     Ok(ShardResult {

@@ -28,6 +28,16 @@ fn any_sharding_merges_into_the_unsharded_result() {
             .collect();
         assert_eq!(json(&merge(&parts).unwrap()), json(&whole), "{of} shards");
     }
+    // The learned pair in lockstep (the default) and one episode at a time: the same cells.
+    let one_at_a_time = GridConfig {
+        lanes: 0,
+        ..grid.clone()
+    };
+    let single = merge(&[run_shard(&one_at_a_time, Shard::WHOLE, None, |_| {}).unwrap()]).unwrap();
+    let cells = |c: &shepherd_rl::herdability::Charts| {
+        serde_json::to_vec(&c.without_wall_times().cells).unwrap()
+    };
+    assert_eq!(cells(&single), cells(&whole), "lockstep changed a cell");
     // The learned pair cannot run with fewer targets than its network senses (m̂ = 5).
     let na = whole.cell("learned", 2, 2).unwrap();
     assert!(na.not_applicable.is_some() && na.episodes == 0);

@@ -82,7 +82,8 @@ pub fn validate_lockstep<P: Fn() + Sync>(
         .step_by(per as usize)
         .map(|a| a..(a + per).min(v.episodes))
         .collect();
-    let run = |r: &Range<u64>| run_range(cfg, v, selector, driver, r.clone(), lanes, &progress);
+    let run =
+        |r: &Range<u64>| lockstep_episodes(cfg, v, selector, driver, r.clone(), lanes, &progress);
     let shards: Result<Vec<Vec<EpisodeRecord>>, EnvError> = if v.threads == 0 {
         ranges.par_iter().map(run).collect()
     } else {
@@ -107,8 +108,13 @@ struct Lane {
     choices: Vec<Option<usize>>,
 }
 
-/// Runs the episodes `range`, up to `lanes` at a time, refilling a lane as its episode ends.
-fn run_range<P: Fn() + Sync>(
+/// Episodes `range` of the validation run `v` (each [`validation_episode`](crate::validation_episode)'s
+/// episode with the pair, the same record), up to `lanes` at a time on this thread, a lane
+/// refilled as its episode ends; records in the order the episodes end, `progress` called
+/// after each. For callers that shard episodes themselves (the herdability sweeps);
+/// [`validate_lockstep`] checks the arguments first, this does not (an unchecked `lanes = 0`
+/// runs nothing).
+pub fn lockstep_episodes<P: Fn() + Sync>(
     cfg: &EnvConfig,
     v: &ValidationConfig,
     selector: &MlpSelector,
