@@ -313,8 +313,39 @@ fn run() -> Result<()> {
             shepherd_rl::policy::pretrained::sidecar("driving")
                 .context("the shipped driving network has no sidecar")?,
         )?;
+        // A network teacher's chain belongs to this network's: embed its sidecar too.
+        let teacher_sidecar: Option<serde_json::Value> = match args.teacher_2h5t.as_deref() {
+            Some(t) if shepherd_rl::policy::SelectorKind::parse(t).is_err() => {
+                let text = if t == "learned" {
+                    shepherd_rl::policy::pretrained::sidecar("cooperative")
+                        .context("the shipped cooperative network has no sidecar")?
+                        .to_string()
+                } else {
+                    let side = PathBuf::from(t).with_extension("json");
+                    std::fs::read_to_string(&side).with_context(|| {
+                        format!(
+                            "--ship-to with the network teacher {t} needs its sidecar {}",
+                            side.display()
+                        )
+                    })?
+                };
+                Some(serde_json::from_str(&text)?)
+            }
+            _ => None,
+        };
+        let what = match &args.teacher_2h5t {
+            Some(t) => format!(
+                "DAgger imitation by one selection network of the {} rule at {} x {} and of `{t}` on 2h5t episodes (examples/imitate.rs; not the paper's method: an option)",
+                args.teacher, args.herders, args.targets
+            ),
+            None => "DAgger imitation of the local Voronoi rule by a selection network (examples/imitate.rs; not the paper's method: an option for large scale)".to_string(),
+        };
+        let mut sidecars = serde_json::json!({ "driving.json": driving });
+        if let Some(t) = teacher_sidecar {
+            sidecars["teacher_2h5t.json"] = t;
+        }
         let sidecar = serde_json::json!({
-            "what": "DAgger imitation of the local Voronoi rule by a selection network (examples/imitate.rs; not the paper's method: an option for large scale)",
+            "what": what,
             "provenance": &provenance,
             "shape": net.shape(),
             "inputs": format!("the paper's cooperative observation (5 sensed targets, own position, nearest other herder; absolute coordinates, goal at the origin), sensed with --sensing {} --target-order {}", args.sensing, args.target_order),
@@ -327,7 +358,7 @@ fn run() -> Result<()> {
             "eval_seed": args.eval_seed,
             "wall_s": start.elapsed().as_secs_f64(),
             "initialisation": format!("PlainMlp::seeded_uniform({:?}, {})", cfg.shape(), cfg.seed),
-            "sidecars": { "driving.json": driving },
+            "sidecars": sidecars,
         });
         std::fs::create_dir_all(dir)?;
         write_atomic(

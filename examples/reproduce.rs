@@ -107,6 +107,7 @@ fn run() -> Result<()> {
     let selection = pretrained::selection_network();
     let cooperative = pretrained::cooperative_network();
     let large_scale = pretrained::large_scale_network();
+    let multiscale = pretrained::multiscale_network();
     let authors = args.authors.as_ref().map(|d| {
         (
             PlainMlp::from_safetensors_file(d.join("llc_dqn.safetensors")),
@@ -135,6 +136,7 @@ fn run() -> Result<()> {
     let sel = selection.as_ref().map_err(|e| missing(e));
     let coop = cooperative.as_ref().map_err(|e| missing(e));
     let large = large_scale.as_ref().map_err(|e| missing(e));
+    let multi = multiscale.as_ref().map_err(|e| missing(e));
     let first = |d: &PlainMlp| -> Make {
         let d = d.clone();
         Box::new(move |_| {
@@ -255,6 +257,27 @@ fn run() -> Result<()> {
                 as Make
         }),
     });
+    for (name, robust) in [
+        ("2h5t multiscale network (imitation; option)", false),
+        (
+            "2h5t multiscale network, robustness (imitation; option)",
+            true,
+        ),
+    ] {
+        specs.push(Spec {
+            name,
+            paper: "(the cooperative rows: 100 %, 3197 ± 1292, CM 0.94)",
+            scenario: Scenario::Cooperative2h5t,
+            robust,
+            fig6: None,
+            sensing: Sensing::Nearest,
+            order: TargetOrder::Index,
+            pair: pair(&multi, 2, &drv),
+            make: multi
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+    }
     if let Some((llc, hlc)) = &authors {
         let llc = llc.as_ref().map_err(|e| missing(e));
         let hlc = hlc.as_ref().map_err(|e| missing(e));
@@ -361,6 +384,19 @@ fn run() -> Result<()> {
             order: TargetOrder::FarthestFromGoalFirst,
             pair: pair(&large, 2, &drv),
             make: large
+                .clone()
+                .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
+        });
+        specs.push(Spec {
+            name: "10h100t multiscale network (imitation; options)",
+            paper: "-",
+            scenario: Scenario::Large10h100t,
+            robust: false,
+            fig6: Some("multiscale"),
+            sensing: Sensing::NearestOwnOutsideGoal,
+            order: TargetOrder::FarthestFromGoalFirst,
+            pair: pair(&multi, 2, &drv),
+            make: multi
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
         });

@@ -50,7 +50,9 @@ struct Args {
     #[arg(long, default_value = "learned")]
     driver: String,
     /// learned, independent, large-scale (the network trained by imitation for large flocks; not
-    /// the paper's), first, p2p, farthest, closest, voronoi, random, local-farthest,
+    /// the paper's), multiscale (trained by imitation for both scales; not the paper's: pass
+    /// --sensing own-outside-goal --target-order farthest-first at 10 x 100, the paper's sensing
+    /// and order at 2h5t), first, p2p, farthest, closest, voronoi, random, local-farthest,
     /// local-voronoi, or a .safetensors file (default: first for 1h1t, learned otherwise).
     #[arg(long)]
     selector: Option<String>,
@@ -300,6 +302,10 @@ fn run() -> Result<()> {
         }
         "large-scale" => net_selector(
             shepherd_rl::policy::pretrained::large_scale_network()?,
+            &mut cfg,
+        )?,
+        "multiscale" => net_selector(
+            shepherd_rl::policy::pretrained::multiscale_network()?,
             &mut cfg,
         )?,
         "independent" => net_selector(

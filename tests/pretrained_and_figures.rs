@@ -9,6 +9,7 @@ fn load(name: &str) -> Result<shepherd_rl::mlp::PlainMlp, pretrained::Pretrained
         "driving" => pretrained::driving_network(),
         "selection" => pretrained::selection_network(),
         "large_scale" => pretrained::large_scale_network(),
+        "multiscale" => pretrained::multiscale_network(),
         _ => pretrained::cooperative_network(),
     }
 }
@@ -20,6 +21,7 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         ("selection", vec![12, 512, 256, 5]),
         ("cooperative", vec![14, 512, 256, 5]),
         ("large_scale", vec![14, 512, 256, 5]),
+        ("multiscale", vec![14, 512, 256, 5]),
     ];
     for name in pretrained::available() {
         let net = load(name).unwrap();
@@ -28,9 +30,10 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         let sidecar: serde_json::Value =
             serde_json::from_str(pretrained::sidecar(name).unwrap()).unwrap();
         let command = sidecar["provenance"]["command"].as_str().unwrap();
-        if name == "large_scale" {
+        if name == "large_scale" || name == "multiscale" {
             // Trained by imitation from random initialisation with the shipped driver, whose
-            // sidecar it carries in full.
+            // sidecar it carries in full (and multiscale the cooperative network it imitated
+            // at 2h5t).
             assert!(command.contains("imitate"), "{name}: {command}");
             for key in [
                 "provenance",
@@ -43,6 +46,13 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
                 assert!(sidecar.get(key).is_some(), "{name}: sidecar lacks '{key}'");
             }
             assert!(sidecar["sidecars"].get("driving.json").is_some());
+            if name == "multiscale" {
+                let teacher = &sidecar["sidecars"]["teacher_2h5t.json"];
+                assert!(
+                    teacher["provenance"]["command"].is_string(),
+                    "{name}: teacher sidecar"
+                );
+            }
             assert!(!sidecar["provenance"]["commit"].as_str().unwrap().is_empty());
             continue;
         }
@@ -71,9 +81,15 @@ fn shipped_networks_have_documented_shapes_and_sidecars() {
         }
         assert!(!sidecar["provenance"]["commit"].as_str().unwrap().is_empty());
     }
-    for missing in ["driving", "selection", "cooperative", "large_scale"]
-        .into_iter()
-        .filter(|n| !pretrained::available().contains(n))
+    for missing in [
+        "driving",
+        "selection",
+        "cooperative",
+        "large_scale",
+        "multiscale",
+    ]
+    .into_iter()
+    .filter(|n| !pretrained::available().contains(n))
     {
         let err = load(missing).unwrap_err();
         assert!(err.to_string().contains(missing));

@@ -5,7 +5,13 @@ fn main() {
     let dir =
         std::path::Path::new(&std::env::var("CARGO_MANIFEST_DIR").unwrap()).join("pretrained");
     println!("cargo:rerun-if-changed={}", dir.display());
-    for name in ["driving", "selection", "cooperative", "large_scale"] {
+    for name in [
+        "driving",
+        "selection",
+        "cooperative",
+        "large_scale",
+        "multiscale",
+    ] {
         println!("cargo::rustc-check-cfg=cfg(pretrained_{name})");
         let weights = dir.join(format!("{name}.safetensors"));
         let sidecar = dir.join(format!("{name}.json"));

@@ -76,6 +76,7 @@ fn files(name: &'static str) -> Option<(&'static [u8], &'static str)> {
         "selection" => shipped!(pretrained_selection, "selection"),
         "cooperative" => shipped!(pretrained_cooperative, "cooperative"),
         "large_scale" => shipped!(pretrained_large_scale, "large_scale"),
+        "multiscale" => shipped!(pretrained_multiscale, "multiscale"),
         _ => None,
     }
 }
@@ -87,10 +88,16 @@ fn network(name: &'static str) -> Result<PlainMlp, PretrainedError> {
 
 /// Names of the networks shipped with this build.
 pub fn available() -> Vec<&'static str> {
-    ["driving", "selection", "cooperative", "large_scale"]
-        .into_iter()
-        .filter(|n| files(n).is_some())
-        .collect()
+    [
+        "driving",
+        "selection",
+        "cooperative",
+        "large_scale",
+        "multiscale",
+    ]
+    .into_iter()
+    .filter(|n| files(n).is_some())
+    .collect()
 }
 
 /// The JSON sidecar of a shipped network (how it was trained).
@@ -100,6 +107,7 @@ pub fn sidecar(name: &str) -> Option<&'static str> {
         "selection" => files("selection"),
         "cooperative" => files("cooperative"),
         "large_scale" => files("large_scale"),
+        "multiscale" => files("multiscale"),
         _ => None,
     }
     .map(|(_, json)| json)
@@ -126,6 +134,16 @@ pub fn cooperative_network() -> Result<PlainMlp, PretrainedError> {
 /// results are [`cooperative_network`]'s.
 pub fn large_scale_network() -> Result<PlainMlp, PretrainedError> {
     network("large_scale")
+}
+
+/// The multiscale selection network (n̂ = 2, m̂ = 5; not the paper's method): trained by
+/// imitation of the local Voronoi rule at 10 herders × 100 targets (as [`large_scale_network`])
+/// and, on 2h5t episodes, of [`cooperative_network`]: one network for both scales. At 2h5t it
+/// runs with the paper's sensing and order; at 10 × 100 with
+/// [`shepherd_env::Sensing::NearestOwnOutsideGoal`] and
+/// [`shepherd_env::TargetOrder::FarthestFromGoalFirst`] (what it was trained with there).
+pub fn multiscale_network() -> Result<PlainMlp, PretrainedError> {
+    network("multiscale")
 }
 
 /// The shipped driving controller for the paper's model (`V_max,H = 5`).
