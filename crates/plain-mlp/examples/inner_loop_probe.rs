@@ -1,10 +1,11 @@
 //! What the batched kernel's inner loop could cost: the same per-input work (a broadcast, 8
 //! loads of 8 weights from a 16 KiB L1-resident tile, 8 multiplies, 8 adds into 8 AVX
-//! accumulators) over a sorted sparse list of inputs, alone, in cycles per input at a clock
-//! given on the command line (default 3.06 GHz, session 14's machine). Compare with the kernel's
-//! measured cost (docs/PERFORMANCE.md "Lockstep rollouts").
+//! accumulators) over a sorted sparse list of inputs, alone, in cycles per input. The clock is
+//! estimated first from a chain of dependent integer adds (one cycle each), unless given on the
+//! command line in GHz. Compare with the kernel's measured cost (docs/PERFORMANCE.md
+//! "Lockstep rollouts").
 //!
-//! `cargo run --release -p plain-mlp --example inner_loop_probe -- 3.06`
+//! `cargo run --release -p plain-mlp --example inner_loop_probe [-- GHZ]`
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn run(reps: usize, idx: &[u32], x: &[f32], panel: &[f32], acc_store: &mut [f32]) {
@@ -31,11 +32,42 @@ unsafe fn run(reps: usize, idx: &[u32], x: &[f32], panel: &[f32], acc_store: &mu
     }
 }
 
+/// The clock in GHz, from 10⁹ dependent integer adds (one cycle each on any x86-64 core).
+#[cfg(target_arch = "x86_64")]
+fn clock_ghz() -> f64 {
+    let iterations: u64 = 250_000_000;
+    let t = std::time::Instant::now();
+    let mut a: u64 = 0;
+    // SAFETY: register-only arithmetic.
+    unsafe {
+        std::arch::asm!(
+            "2:",
+            "add {a}, 1",
+            "add {a}, 1",
+            "add {a}, 1",
+            "add {a}, 1",
+            "dec {n}",
+            "jnz 2b",
+            a = inout(reg) a,
+            n = inout(reg) iterations => _,
+            options(nomem, nostack),
+        );
+    }
+    assert_eq!(a, 4 * iterations);
+    4.0 * iterations as f64 / t.elapsed().as_secs_f64() * 1e-9
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn clock_ghz() -> f64 {
+    f64::NAN
+}
+
 fn main() {
     let ghz: f64 = std::env::args()
         .nth(1)
         .map(|a| a.parse().expect("a clock in GHz"))
-        .unwrap_or(3.06);
+        .unwrap_or_else(clock_ghz);
+    println!("clock {ghz:.2} GHz");
     #[cfg(target_arch = "x86_64")]
     {
         if !std::arch::is_x86_feature_detected!("avx") {
@@ -54,7 +86,7 @@ fn main() {
         unsafe { run(reps, &idx, &x, &panel, &mut acc) };
         let dt = t.elapsed().as_secs_f64();
         println!(
-            "{} inputs per pass: {:.2} cycles per input at {ghz} GHz (accumulator {})",
+            "{} inputs per pass: {:.2} cycles per input at {ghz:.2} GHz (accumulator {})",
             idx.len(),
             dt * ghz * 1e9 / (reps * idx.len()) as f64,
             acc[0]
