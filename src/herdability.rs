@@ -511,7 +511,28 @@ struct Networks {
     cooperative: PlainMlp,
 }
 
+/// The error of a learned policy without the shipped networks.
+fn no_networks() -> HerdabilityError {
+    config_err("policies", "a learned policy needs the shipped networks")
+}
+
 impl Networks {
+    /// The learned selector at `cfg`'s sensing: the cooperative network when it senses another
+    /// herder, the 1h5t selection network otherwise.
+    fn selector(&self, cfg: &EnvConfig) -> Result<MlpSelector, HerdabilityError> {
+        let net = if cfg.n_hat >= 2 {
+            &self.cooperative
+        } else {
+            &self.selection
+        };
+        Ok(MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?)
+    }
+
+    /// The shipped driving network as a driver for `cfg`'s model.
+    fn driver(&self, cfg: &EnvConfig) -> Result<MlpDriver, HerdabilityError> {
+        Ok(MlpDriver::new(self.driving.clone(), cfg.model.v_max_h)?)
+    }
+
     fn load() -> Result<Self, HerdabilityError> {
         Ok(Networks {
             driving: crate::policy::pretrained::driving_network()?,
@@ -573,26 +594,15 @@ impl Policy {
         seed: u64,
         episode: u64,
     ) -> Result<Controllers, HerdabilityError> {
-        let need = || config_err("policies", "a learned policy needs the shipped networks");
+        let need = no_networks;
         let selector: Box<dyn TargetSelector> = match self.selector {
-            SelectorChoice::Learned => {
-                let nets = nets.ok_or_else(need)?;
-                let net = if cfg.n_hat >= 2 {
-                    &nets.cooperative
-                } else {
-                    &nets.selection
-                };
-                Box::new(MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?)
-            }
+            SelectorChoice::Learned => Box::new(nets.ok_or_else(need)?.selector(cfg)?),
             SelectorChoice::Heuristic(k) => {
                 k.build(seed ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15))
             }
         };
         let driver: Box<dyn DrivingController> = match self.driver {
-            DriverChoice::Learned => Box::new(MlpDriver::new(
-                nets.ok_or_else(need)?.driving.clone(),
-                cfg.model.v_max_h,
-            )?),
+            DriverChoice::Learned => Box::new(nets.ok_or_else(need)?.driver(cfg)?),
             DriverChoice::Rule => Box::new(LocalDrivingRule::for_lambda(5.0, cfg.model.lambda)?),
         };
         Ok((selector, driver))
@@ -607,17 +617,8 @@ impl Policy {
         if self.selector != SelectorChoice::Learned || self.driver != DriverChoice::Learned {
             return Ok(None);
         }
-        let nets = nets
-            .ok_or_else(|| config_err("policies", "a learned policy needs the shipped networks"))?;
-        let net = if cfg.n_hat >= 2 {
-            &nets.cooperative
-        } else {
-            &nets.selection
-        };
-        Ok(Some((
-            MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?,
-            MlpDriver::new(nets.driving.clone(), cfg.model.v_max_h)?,
-        )))
+        let nets = nets.ok_or_else(no_networks)?;
+        Ok(Some((nets.selector(cfg)?, nets.driver(cfg)?)))
     }
 
     fn needs_networks(&self) -> bool {
@@ -755,7 +756,7 @@ pub fn run_shard(
             // unit's in proportion to its steps.
             let start = Instant::now();
             let range = unit.first..unit.first + unit.count;
-            let mut recs = crate::env::lockstep::lockstep_episodes(
+            let recs = crate::env::lockstep::lockstep_episodes(
                 &cfg,
                 &vcfg,
                 &sel,
@@ -764,7 +765,6 @@ pub fn run_shard(
                 grid.lanes,
                 &|| {},
             )?;
-            recs.sort_by_key(|r| r.episode);
             let wall = start.elapsed().as_secs_f64();
             let steps: u64 = recs.iter().map(|r| r.steps).sum::<u64>().max(1);
             let episodes = recs

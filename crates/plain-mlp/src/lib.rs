@@ -975,10 +975,7 @@ fn affine_rows<const SSE: bool>(
                 k = unsafe { compact_tile_sse(xt, (t * KT) as u32, ir, k) };
                 continue;
             }
-            for (i, &xi) in xt.iter().enumerate() {
-                ir[k] = (t * KT + i) as u32;
-                k += (xi != 0.0) as usize;
-            }
+            k = compact_indices(xt, (t * KT) as u32, ir, k);
         }
         cnt.push(k);
     }
@@ -1077,7 +1074,15 @@ unsafe fn compact_tile_sse(xt: &[f32], first: u32, ir: &mut [u32], mut k: usize)
         }
         lanes = _mm_add_epi32(lanes, four);
     }
-    for (i, &xi) in xt.iter().enumerate().skip(4 * quads) {
+    compact_indices(&xt[4 * quads..], first + 4 * quads as u32, ir, k)
+}
+
+/// The scalar loop [`compact_tile_sse`] reproduces: appends to `ir` from position `k` the
+/// indices `first + i` of the non-zero entries of `xt` (NaN counts as non-zero), without a
+/// data-dependent branch, and returns the new count. `ir` needs room for `k + xt.len()`.
+#[inline(always)]
+fn compact_indices(xt: &[f32], first: u32, ir: &mut [u32], mut k: usize) -> usize {
+    for (i, &xi) in xt.iter().enumerate() {
         ir[k] = first + i as u32;
         k += (xi != 0.0) as usize;
     }

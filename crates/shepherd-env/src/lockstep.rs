@@ -22,7 +22,7 @@ use crate::learned::driving_observation;
 use crate::learned::{MlpDriver, MlpSelector};
 use crate::record::EpisodeRecord;
 use crate::shepherding::ShepherdingEnv;
-use crate::validation::{ValidationConfig, ValidationSummary, check_run, episode_env};
+use crate::validation::{ValidationConfig, ValidationSummary, check_run, episode_env, on_threads};
 
 /// How many episodes each worker keeps in flight by default: enough rows (× the herders) for
 /// the selection network's weight blocks to be reused from cache, few enough that the
@@ -84,17 +84,10 @@ pub fn validate_lockstep<P: Fn() + Sync>(
         .collect();
     let run =
         |r: &Range<u64>| lockstep_episodes(cfg, v, selector, driver, r.clone(), lanes, &progress);
-    let shards: Result<Vec<Vec<EpisodeRecord>>, EnvError> = if v.threads == 0 {
-        ranges.par_iter().map(run).collect()
-    } else {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(v.threads)
-            .build()
-            .map_err(|e| crate::error::config("threads", e.to_string()))?
-            .install(|| ranges.par_iter().map(run).collect())
-    };
-    let mut records: Vec<EpisodeRecord> = shards?.into_iter().flatten().collect();
-    records.sort_by_key(|r| r.episode);
+    let shards: Result<Vec<Vec<EpisodeRecord>>, EnvError> =
+        on_threads(v.threads, || ranges.par_iter().map(run).collect())?;
+    // Contiguous ranges in order, each sorted: the records in episode order.
+    let records: Vec<EpisodeRecord> = shards?.into_iter().flatten().collect();
     Ok(ValidationSummary::from_records(
         records,
         start.elapsed().as_secs_f64(),
@@ -110,8 +103,8 @@ struct Lane {
 
 /// Episodes `range` of the validation run `v` (each [`validation_episode`](crate::validation_episode)'s
 /// episode with the pair, the same record), up to `lanes` at a time on this thread, a lane
-/// refilled as its episode ends; records in the order the episodes end, `progress` called
-/// after each. For callers that shard episodes themselves (the herdability sweeps);
+/// refilled as its episode ends; records in episode order, `progress` called as each
+/// episode ends. For callers that shard episodes themselves (the herdability sweeps);
 /// [`validate_lockstep`] checks the arguments first, this does not (an unchecked `lanes = 0`
 /// runs nothing).
 pub fn lockstep_episodes<P: Fn() + Sync>(
@@ -207,5 +200,6 @@ pub fn lockstep_episodes<P: Fn() + Sync>(
             }
         }
     }
+    records.sort_by_key(|r| r.episode);
     Ok(records)
 }

@@ -413,6 +413,23 @@ impl<D: DrivingController> ShepherdingEnv<D> {
     /// One simulation step with herder `j` pursuing global target `choices[j]` (`None`: idle).
     /// Returns the step's global reward. Ends the episode on success or at the horizon.
     pub fn advance(&mut self, choices: &[Option<usize>]) -> Result<f64, EnvError> {
+        self.check_choices(choices)?;
+        let params = *self.sim.params();
+        for (j, c) in choices.iter().enumerate() {
+            let h = self.state.herders[j];
+            self.controls[j] = match *c {
+                Some(i) => self
+                    .driver
+                    .command(h, self.state.targets[i], self.state.velocities[i]),
+                None => self.driver.idle(h, &params),
+            };
+        }
+        self.step_controlled(choices)
+    }
+
+    /// The errors of [`advance`](Self::advance): an ended episode, a choice per herder, and
+    /// every chosen target an index of one (the first out-of-range choice is reported).
+    fn check_choices(&self, choices: &[Option<usize>]) -> Result<(), EnvError> {
         if self.needs_reset {
             return Err(EnvError::NeedsReset);
         }
@@ -422,24 +439,13 @@ impl<D: DrivingController> ShepherdingEnv<D> {
                 got: choices.len(),
             });
         }
-        let params = *self.sim.params();
-        for (j, c) in choices.iter().enumerate() {
-            let h = self.state.herders[j];
-            self.controls[j] = match *c {
-                Some(i) if i < self.cfg.targets => {
-                    self.driver
-                        .command(h, self.state.targets[i], self.state.velocities[i])
-                }
-                Some(i) => {
-                    return Err(EnvError::Action {
-                        action: i,
-                        n_actions: self.cfg.targets,
-                    });
-                }
-                None => self.driver.idle(h, &params),
-            };
+        match choices.iter().flatten().find(|&&i| i >= self.cfg.targets) {
+            Some(&i) => Err(EnvError::Action {
+                action: i,
+                n_actions: self.cfg.targets,
+            }),
+            None => Ok(()),
         }
-        self.step_controlled(choices)
     }
 
     /// [`advance`](Self::advance) with the herders' velocity commands given instead of asked of
@@ -453,21 +459,11 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         choices: &[Option<usize>],
         controls: &[Vec2],
     ) -> Result<f64, EnvError> {
-        if self.needs_reset {
-            return Err(EnvError::NeedsReset);
-        }
-        for got in [choices.len(), controls.len()] {
-            if got != self.cfg.herders {
-                return Err(EnvError::ActionCount {
-                    expected: self.cfg.herders,
-                    got,
-                });
-            }
-        }
-        if let Some(&i) = choices.iter().flatten().find(|&&i| i >= self.cfg.targets) {
-            return Err(EnvError::Action {
-                action: i,
-                n_actions: self.cfg.targets,
+        self.check_choices(choices)?;
+        if controls.len() != self.cfg.herders {
+            return Err(EnvError::ActionCount {
+                expected: self.cfg.herders,
+                got: controls.len(),
             });
         }
         self.controls.copy_from_slice(controls);

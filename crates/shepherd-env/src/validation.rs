@@ -217,19 +217,28 @@ where
         progress();
         Ok(rec)
     };
-    let records: Result<Vec<EpisodeRecord>, EnvError> = if v.threads == 0 {
+    let records: Result<Vec<EpisodeRecord>, EnvError> = on_threads(v.threads, || {
         (0..v.episodes).into_par_iter().map(run).collect()
-    } else {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(v.threads)
-            .build()
-            .map_err(|e| crate::error::config("threads", e.to_string()))?
-            .install(|| (0..v.episodes).into_par_iter().map(run).collect())
-    };
+    })?;
     Ok(ValidationSummary::from_records(
         records?,
         start.elapsed().as_secs_f64(),
     ))
+}
+
+/// Runs `work` on `threads` rayon workers (0: rayon's global pool, all cores).
+pub(crate) fn on_threads<T: Send>(
+    threads: usize,
+    work: impl FnOnce() -> T + Send,
+) -> Result<T, EnvError> {
+    if threads == 0 {
+        return Ok(work());
+    }
+    Ok(rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| crate::error::config("threads", e.to_string()))?
+        .install(work))
 }
 
 /// The checks of a validation run's configuration ([`validate`]'s errors).
