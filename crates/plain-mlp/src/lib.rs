@@ -68,6 +68,14 @@ pub enum MlpError {
         /// Expected length.
         expected: usize,
     },
+    /// A batch's length is not a whole number of input rows.
+    #[error("a batch of {got} values is not a whole number of rows of {row} inputs")]
+    BatchSize {
+        /// Given length.
+        got: usize,
+        /// The network's input dimension (one row).
+        row: usize,
+    },
     /// The safetensors content is malformed or not what a Linear stack needs.
     #[error("safetensors: {0}")]
     Format(String),
@@ -191,16 +199,32 @@ pub struct PlainMlp {
 /// Outputs per block of the batched forward (8 AVX / 4 AVX-512 registers of accumulators).
 const PANEL: usize = 64;
 
-/// `wt` (`[in][out]`, `d` inputs, `n` outputs) re-laid out as the batched forward's panels.
+/// `wt` (`[in][out]`, `d` inputs, `n` outputs) re-laid out as the batched forward's panels:
+/// the full blocks of [`PANEL`] outputs (`[block][in][PANEL]`), then the last `n % PANEL`
+/// outputs as one narrower panel (`[in][tail_width(n)]`), padded with zero weights to a multiple
+/// of 8 outputs (their sums are computed and dropped, so every real output keeps its inputs and
+/// their order).
 fn panels_of(wt: &[f32], d: usize, n: usize) -> Vec<f32> {
     let full = n - n % PANEL;
-    let mut p = Vec::with_capacity(d * full);
+    let tw = tail_width(n);
+    let mut p = Vec::with_capacity(d * (full + tw));
     for c0 in (0..full).step_by(PANEL) {
         for i in 0..d {
             p.extend_from_slice(&wt[i * n + c0..i * n + c0 + PANEL]);
         }
     }
+    if tw > 0 {
+        for i in 0..d {
+            p.extend_from_slice(&wt[i * n + full..i * n + n]);
+            p.resize(p.len() + tw - (n - full), 0.0);
+        }
+    }
     p
+}
+
+/// The width of the batched forward's last, narrower panel: `n % PANEL` rounded up to 8.
+fn tail_width(n: usize) -> usize {
+    (n % PANEL).next_multiple_of(8)
 }
 
 impl PartialEq for PlainMlp {
@@ -224,6 +248,7 @@ pub struct BatchScratch {
     a: Vec<f32>,
     b: Vec<f32>,
     idx: Vec<u32>,
+    val: Vec<f32>,
     cnt: Vec<usize>,
 }
 
@@ -506,9 +531,9 @@ impl PlainMlp {
     ) -> Result<&'s [f32], MlpError> {
         let d = self.input_dim();
         if !xs.len().is_multiple_of(d) {
-            return Err(MlpError::InputSize {
-                got: xs.len() % d,
-                expected: d,
+            return Err(MlpError::BatchSize {
+                got: xs.len(),
+                row: d,
             });
         }
         let rows = xs.len() / d;
@@ -517,20 +542,12 @@ impl PlainMlp {
         a.clear();
         a.extend_from_slice(xs);
         let last = self.layers.len() - 1;
-        for (k, ((l, wt), panel)) in self
-            .layers
-            .iter()
-            .zip(&self.transposed)
-            .zip(&self.panels)
-            .enumerate()
-        {
+        for (k, (l, panel)) in self.layers.iter().zip(&self.panels).enumerate() {
             b.clear();
             for _ in 0..rows {
                 b.extend_from_slice(&l.bias);
             }
-            affine_accumulate_rows(
-                &mut b, &a, wt, panel, l.in_dim, l.out_dim, self.isa, scratch,
-            );
+            affine_accumulate_rows(&mut b, &a, panel, l.in_dim, l.out_dim, self.isa, scratch);
             if k != last {
                 self.activation.apply(&mut b);
             }
@@ -934,22 +951,22 @@ fn affine_accumulate(
 }
 
 /// `out[r][o] += Σ_i x[r][i]·wt[i][o]` for every row `r` (`x` is `rows × d`, `out`
-/// `rows × n`), each output summed over the row's non-zero inputs in index order, as
-/// [`affine_accumulate`] does one row: only the loops are reordered (block of outputs outside,
-/// rows inside), so each block's weights stay in cache across the rows. The full blocks read
-/// `panel` ([`panels_of`]`(wt)`), the last `n % PANEL` outputs `wt`. Each row's non-zero
-/// inputs are listed once first (`idx`, `d` slots per row; `cnt` where each tile starts): a branch per
-/// input would mispredict here, where consecutive passes see different rows.
+/// `rows × n`, `panel` is [`panels_of`]`(wt)`), each output summed over the row's non-zero
+/// inputs in index order, as [`affine_accumulate`] does one row: only the loops are reordered
+/// (block of outputs outside, rows inside), so each block's weights stay in cache across the
+/// rows. Each row's non-zero inputs and their values are listed once first (`idx`, `val`; `cnt`
+/// where each tile starts): a branch per input would mispredict here, where consecutive passes
+/// see different rows.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn affine_rows<const SSE: bool>(
     out: &mut [f32],
     x: &[f32],
-    wt: &[f32],
     panel: &[f32],
     d: usize,
     n: usize,
     idx: &mut Vec<u32>,
+    val: &mut Vec<f32>,
     cnt: &mut Vec<usize>,
 ) {
     const B: usize = PANEL;
@@ -960,63 +977,88 @@ fn affine_rows<const SSE: bool>(
     // Tiles of KT inputs of one block (16 KiB of contiguous panel for KT = 64) stay in L1
     // while every row passes through them; each row's accumulators are reloaded per tile, and
     // the tiles go in input order, so each output still sums its inputs in index order.
-    // `cnt[r · (tiles + 1) + t]`: how many of row r's non-zero inputs come before tile t.
+    // The rows' lists of non-zero inputs lie back to back in `idx` (and their values in
+    // `val`): at a row stride of `d` (a power of two for the shipped networks) every row's
+    // list of one tile would fall on the same few L1 sets and evict the tile.
+    // `cnt[r · (tiles + 1) + t]`: where row r's non-zero inputs of tile t begin in `idx`.
     const KT: usize = 64;
     let tiles = d.div_ceil(KT);
     cnt.clear();
-    for (xr, ir) in x.chunks_exact(d).zip(idx.chunks_exact_mut(d)) {
-        let mut k = 0;
+    let mut k = 0;
+    for xr in x.chunks_exact(d) {
         for (t, xt) in xr.chunks(KT).enumerate() {
             cnt.push(k);
             #[cfg(target_arch = "x86_64")]
             if SSE {
                 // SAFETY: `SSE` is set only by the AVX and AVX-512 callers, whose CPUs have
-                // SSSE3; `xt` is the slice of `xr` from `t · KT`, and `ir` has `d` slots.
-                k = unsafe { compact_tile_sse(xt, (t * KT) as u32, ir, k) };
+                // SSSE3; `k` is at most `r · d + t · KT` for row r and `idx` has `rows · d`
+                // slots, so `k + xt.len()` fit.
+                k = unsafe { compact_tile_sse(xt, (t * KT) as u32, idx, k) };
                 continue;
             }
-            k = compact_indices(xt, (t * KT) as u32, ir, k);
+            k = compact_indices(xt, (t * KT) as u32, idx, k);
         }
-        cnt.push(k);
+    }
+    cnt.push(k);
+    val.clear();
+    for (r, xr) in x.chunks_exact(d).enumerate() {
+        let (lo, hi) = (cnt[r * tiles], cnt[(r + 1) * tiles]);
+        val.extend(idx[lo..hi].iter().map(|&i| xr[i as usize]));
     }
     let full = n - n % B;
     for (b, c0) in (0..full).step_by(B).enumerate() {
         let pb = &panel[b * d * B..(b + 1) * d * B];
         for t in 0..tiles {
             for (r, or) in out.chunks_exact_mut(n).enumerate() {
-                let c = &cnt[r * (tiles + 1)..];
-                let (lo, hi) = (c[t], c[t + 1]);
-                if hi == lo {
-                    continue;
-                }
-                let ir = &idx[r * d + lo..r * d + hi];
-                let xr = &x[r * d..(r + 1) * d];
-                let mut acc = [0.0f32; B];
-                acc.copy_from_slice(&or[c0..c0 + B]);
-                for &i in ir {
-                    let i = i as usize;
-                    let xi = xr[i];
-                    for (a, &w) in acc.iter_mut().zip(&pb[i * B..i * B + B]) {
-                        *a += xi * w;
-                    }
-                }
-                or[c0..c0 + B].copy_from_slice(&acc);
-            }
-        }
-    }
-    if full < n {
-        for (r, or) in out.chunks_exact_mut(n).enumerate() {
-            let ir = &idx[r * d..r * d + cnt[r * (tiles + 1) + tiles]];
-            let xr = &x[r * d..(r + 1) * d];
-            let tail = &mut or[full..];
-            for &i in ir {
-                let (i, xi) = (i as usize, xr[i as usize]);
-                for (o, &w) in tail.iter_mut().zip(&wt[i * n + full..i * n + n]) {
-                    *o += xi * w;
+                let (lo, hi) = (cnt[r * tiles + t], cnt[r * tiles + t + 1]);
+                if hi > lo {
+                    let acc: &mut [f32; B] = (&mut or[c0..c0 + B]).try_into().unwrap();
+                    accumulate_panel(acc, &idx[lo..hi], &val[lo..hi], pb);
                 }
             }
         }
     }
+    // The last `n − full` outputs: a panel of 8·k outputs, all of a row's inputs in one pass
+    // (it is at most `d · 56` weights, which stay in cache without tiling).
+    let pt = &panel[full * d..];
+    for (r, or) in out.chunks_exact_mut(n).enumerate() {
+        let (lo, hi) = (cnt[r * tiles], cnt[(r + 1) * tiles]);
+        let (ir, vr, o) = (&idx[lo..hi], &val[lo..hi], &mut or[full..]);
+        match tail_width(n) {
+            0 => {}
+            8 => accumulate_tail::<8>(o, ir, vr, pt),
+            16 => accumulate_tail::<16>(o, ir, vr, pt),
+            24 => accumulate_tail::<24>(o, ir, vr, pt),
+            32 => accumulate_tail::<32>(o, ir, vr, pt),
+            40 => accumulate_tail::<40>(o, ir, vr, pt),
+            48 => accumulate_tail::<48>(o, ir, vr, pt),
+            56 => accumulate_tail::<56>(o, ir, vr, pt),
+            _ => accumulate_tail::<64>(o, ir, vr, pt),
+        }
+    }
+}
+
+/// `acc[o] += Σ_k val[k] · panel[idx[k]][o]` over the listed inputs in order (`panel` is
+/// `[in][W]`), with the `W` accumulators held in registers across the inputs.
+#[inline(always)]
+fn accumulate_panel<const W: usize>(acc: &mut [f32; W], idx: &[u32], val: &[f32], panel: &[f32]) {
+    let mut a = *acc;
+    for (&i, &xi) in idx.iter().zip(val) {
+        let i = i as usize;
+        for (a, &w) in a.iter_mut().zip(&panel[i * W..i * W + W]) {
+            *a += xi * w;
+        }
+    }
+    *acc = a;
+}
+
+/// [`accumulate_panel`] into the `out.len() <= W` real outputs of a padded tail panel.
+#[inline(always)]
+fn accumulate_tail<const W: usize>(out: &mut [f32], idx: &[u32], val: &[f32], panel: &[f32]) {
+    let mut acc = [0.0f32; W];
+    acc[..out.len()].copy_from_slice(out);
+    accumulate_panel(&mut acc, idx, val, panel);
+    out.copy_from_slice(&acc[..out.len()]);
 }
 
 /// `SHUFFLE[m]`: the `pshufb` control that packs the 32-bit lanes whose bits are set in the
@@ -1095,14 +1137,13 @@ fn compact_indices(xt: &[f32], first: u32, ir: &mut [u32], mut k: usize) -> usiz
 fn affine_accumulate_rows(
     out: &mut [f32],
     x: &[f32],
-    wt: &[f32],
     panel: &[f32],
     d: usize,
     n: usize,
     isa: Isa,
     s: &mut BatchScratch,
 ) {
-    debug_assert_eq!(wt.len(), d * n);
+    debug_assert_eq!(panel.len(), d * (n - n % PANEL + tail_width(n)));
     debug_assert_eq!(x.len() / d * n, out.len());
     #[cfg(target_arch = "x86_64")]
     {
@@ -1111,37 +1152,35 @@ fn affine_accumulate_rows(
         unsafe fn avx(
             out: &mut [f32],
             x: &[f32],
-            wt: &[f32],
             panel: &[f32],
             d: usize,
             n: usize,
             s: &mut BatchScratch,
         ) {
-            affine_rows::<true>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
+            affine_rows::<true>(out, x, panel, d, n, &mut s.idx, &mut s.val, &mut s.cnt)
         }
         #[target_feature(enable = "avx512f")]
         #[allow(clippy::too_many_arguments)]
         unsafe fn avx512(
             out: &mut [f32],
             x: &[f32],
-            wt: &[f32],
             panel: &[f32],
             d: usize,
             n: usize,
             s: &mut BatchScratch,
         ) {
-            affine_rows::<true>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
+            affine_rows::<true>(out, x, panel, d, n, &mut s.idx, &mut s.val, &mut s.cnt)
         }
         match isa {
             // SAFETY: `Isa::Avx`/`Isa::Avx512` come only from `Isa::available`, which found
             // the feature on this CPU.
-            Isa::Avx512 => return unsafe { avx512(out, x, wt, panel, d, n, s) },
-            Isa::Avx => return unsafe { avx(out, x, wt, panel, d, n, s) },
+            Isa::Avx512 => return unsafe { avx512(out, x, panel, d, n, s) },
+            Isa::Avx => return unsafe { avx(out, x, panel, d, n, s) },
             Isa::Portable => {}
         }
     }
     let _ = isa;
-    affine_rows::<false>(out, x, wt, panel, d, n, &mut s.idx, &mut s.cnt)
+    affine_rows::<false>(out, x, panel, d, n, &mut s.idx, &mut s.val, &mut s.cnt)
 }
 
 /// A 64-bit LCG yielding f32 uniform in [−0.5, 0.5): the deterministic stream behind
@@ -1300,6 +1339,10 @@ mod tests {
                 expected: 3
             })
         ));
+        assert!(matches!(
+            mlp.forward_batch_with(&[1.0; 7], &mut BatchScratch::default()),
+            Err(MlpError::BatchSize { got: 7, row: 3 })
+        ));
         assert!(PlainMlp::from_safetensors_bytes(b"not a file").is_err());
         assert!(PlainMlp::from_safetensors_file("/nonexistent/x.safetensors").is_err());
     }
@@ -1381,7 +1424,7 @@ mod tests {
             let (mut idx, mut val) = (Vec::new(), Vec::new());
             for isa in Isa::available() {
                 let mut out: Vec<f32> = (0..rows).flat_map(|_| bias.iter().copied()).collect();
-                affine_accumulate_rows(&mut out, &x, &wt, &panels_of(&wt, d, n), d, n, isa, &mut BatchScratch::default());
+                affine_accumulate_rows(&mut out, &x, &panels_of(&wt, d, n), d, n, isa, &mut BatchScratch::default());
                 for (r, xr) in x.chunks_exact(d).enumerate() {
                     let mut want = bias.clone();
                     affine_accumulate(&mut want, xr, &wt, isa, &mut idx, &mut val);
