@@ -32,7 +32,7 @@ use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
     ShepherdingEnv, Sticky, TargetOrder, TargetSelector, ValidationConfig, ValidationSummary,
-    episode_rng, validate, validate_lockstep,
+    episode_rng, validate,
 };
 use shepherd_rl::plot::{BLACK, BLUE, Figure, MAGENTA, Series};
 use shepherd_rl::policy::{LocalDrivingRule, LocalVoronoi, P2P, pretrained};
@@ -127,8 +127,6 @@ fn run() -> Result<()> {
         sensing: Sensing,
         /// In which order the sensed targets are listed.
         order: TargetOrder,
-        /// A plain learned pair (what `make` builds), run in lockstep unless `--lanes 0`.
-        pair: Option<(MlpSelector, MlpDriver)>,
     }
     let missing = |e: &dyn std::fmt::Display| e.to_string();
     let mut specs: Vec<Spec> = Vec::new();
@@ -156,13 +154,6 @@ fn run() -> Result<()> {
             )
         })
     };
-    let pair = |s: &Result<&PlainMlp, String>, n_hat: usize, d: &Result<&PlainMlp, String>| {
-        let (s, d) = (s.as_ref().ok()?, d.as_ref().ok()?);
-        Some((
-            MlpSelector::new((*s).clone(), n_hat, 5).ok()?,
-            MlpDriver::new((*d).clone(), 5.0).ok()?,
-        ))
-    };
     specs.push(Spec {
         name: "1h1t learned",
         paper: "100 %, 682 ± 320",
@@ -171,7 +162,6 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
-        pair: None,
         make: drv.clone().map(&first),
     });
     specs.push(Spec {
@@ -182,7 +172,6 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
-        pair: pair(&sel, 1, &drv),
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -195,7 +184,6 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
-        pair: pair(&sel, 1, &drv),
         make: sel
             .clone()
             .and_then(|s| drv.clone().map(|d| with_sel(s, 1, d))),
@@ -220,7 +208,6 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -234,7 +221,6 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
-        pair: None,
         make: Ok(Box::new(|_| {
             (
                 Box::new(P2P) as Box<dyn TargetSelector>,
@@ -250,7 +236,6 @@ fn run() -> Result<()> {
         fig6: None,
         sensing: Sensing::Nearest,
         order: TargetOrder::Index,
-        pair: None,
         make: drv.clone().map(|d| {
             let d = d.clone();
             Box::new(move |_: u64| (Box::new(P2P) as Box<dyn TargetSelector>, net_driver(&d)))
@@ -272,7 +257,6 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: pair(&multi, 2, &drv),
             make: multi
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -289,7 +273,6 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: None,
             make: llc.clone().map(&first),
         });
         specs.push(Spec {
@@ -300,7 +283,6 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: pair(&hlc, 2, &drv),
             make: hlc
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -313,7 +295,6 @@ fn run() -> Result<()> {
             fig6: None,
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: pair(&hlc, 2, &llc),
             make: hlc
                 .clone()
                 .and_then(|s| llc.clone().map(|d| with_sel(s, 2, d))),
@@ -334,7 +315,6 @@ fn run() -> Result<()> {
             fig6: Some("learned"),
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -347,7 +327,6 @@ fn run() -> Result<()> {
             fig6: Some("learned_outside-goal"),
             sensing: Sensing::NearestOutsideGoal,
             order: TargetOrder::Index,
-            pair: pair(&coop, 2, &drv),
             make: coop
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -360,7 +339,6 @@ fn run() -> Result<()> {
             fig6: Some("learned_sticky"),
             sensing: Sensing::NearestOwnOutsideGoal,
             order: TargetOrder::Index,
-            pair: None,
             make: coop.clone().and_then(|s| {
                 drv.clone().map(|d| -> Make {
                     let s = MlpSelector::new(s.clone(), 2, 5).expect("checked selection network");
@@ -382,7 +360,6 @@ fn run() -> Result<()> {
             fig6: Some("large-scale"),
             sensing: Sensing::NearestOwnOutsideGoal,
             order: TargetOrder::FarthestFromGoalFirst,
-            pair: pair(&large, 2, &drv),
             make: large
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -395,7 +372,6 @@ fn run() -> Result<()> {
             fig6: Some("multiscale"),
             sensing: Sensing::NearestOwnOutsideGoal,
             order: TargetOrder::FarthestFromGoalFirst,
-            pair: pair(&multi, 2, &drv),
             make: multi
                 .clone()
                 .and_then(|s| drv.clone().map(|d| with_sel(s, 2, d))),
@@ -408,7 +384,6 @@ fn run() -> Result<()> {
             fig6: Some("local-voronoi"),
             sensing: Sensing::NearestOutsideGoal,
             order: TargetOrder::Index,
-            pair: None,
             make: drv.clone().map(|d| -> Make {
                 let d = d.clone();
                 Box::new(move |_| {
@@ -427,7 +402,6 @@ fn run() -> Result<()> {
             fig6: Some("p2p"),
             sensing: Sensing::Nearest,
             order: TargetOrder::Index,
-            pair: None,
             make: Ok(Box::new(|_| {
                 (
                     Box::new(P2P) as Box<dyn TargetSelector>,
@@ -476,18 +450,15 @@ fn run() -> Result<()> {
                     threads: args.threads,
                     capture_every: capture.then_some(5),
                     capture_episodes: if capture && spec.fig6.is_none() { 1 } else { 0 },
+                    lanes: args.lanes,
                 };
                 let bar = ProgressBar::new(episodes);
                 bar.set_style(ProgressStyle::with_template(&format!(
                     "{:<48} [{{bar:30}}] {{pos}}/{{len}} ({{eta}} left)",
                     spec.name
                 ))?);
-                let s: ValidationSummary = match &spec.pair {
-                    Some((sel, drv)) if args.lanes > 0 => {
-                        validate_lockstep(&cfg, &v, sel, drv, args.lanes, || bar.inc(1))?
-                    }
-                    _ => validate(&cfg, &v, make, || bar.inc(1))?,
-                };
+                // A plain learned pair runs in lockstep (`--lanes`), the same records.
+                let s: ValidationSummary = validate(&cfg, &v, make, || bar.inc(1))?;
                 bar.finish_and_clear();
                 if let Some(tag) = spec.fig6 {
                     // Fig. 6 shows the first successful episode (episode 0 if none succeeded),

@@ -33,8 +33,7 @@ use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
-    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, lockstep,
-    validate, validate_lockstep,
+    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, validate,
 };
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::provenance::Provenance;
@@ -253,7 +252,8 @@ fn run() -> Result<()> {
                     };
                     let sel = MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?;
                     let d = driver()?;
-                    validate_lockstep(&cfg, &v, &sel, &d, lockstep::DEFAULT_LANES, || {})?
+                    // A plain learned pair: `validate` runs it in lockstep.
+                    validate(&cfg, &v, |_| (sel.clone(), d.clone()), || {})?
                 }
             };
             let tau = s

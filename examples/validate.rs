@@ -28,7 +28,7 @@ use serde::Serialize;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, FirstVisible, HysteresisSelector, MlpDriver, MlpSelector, Scenario, Sensing,
-    Sticky, TargetOrder, TargetSelector, ValidationConfig, validate, validate_lockstep,
+    Sticky, TargetOrder, TargetSelector, ValidationConfig, validate,
 };
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::policy::{LocalDrivingRule, SelectorKind};
@@ -327,6 +327,7 @@ fn run() -> Result<()> {
         capture_every: capture.then_some(100),
         capture_episodes: if capture { args.episodes } else { 0 },
         engine: shepherd_rl::cli::parse_engine(&args.engine)?,
+        lanes: args.lanes,
     };
     let bar = ProgressBar::new(args.episodes);
     bar.set_style(ProgressStyle::with_template(
@@ -364,12 +365,8 @@ fn run() -> Result<()> {
         };
         (s, d)
     };
-    let summary = match (&selector, &driver) {
-        (Selector::Net(s), Driver::Net(d)) if hysteresis.is_none() && !sticky && args.lanes > 0 => {
-            validate_lockstep(&cfg, &vcfg, s, d, args.lanes, || bar.inc(1))?
-        }
-        _ => validate(&cfg, &vcfg, make, || bar.inc(1))?,
-    };
+    // A plain learned pair runs in lockstep (`--lanes`), everything else one episode at a time.
+    let summary = validate(&cfg, &vcfg, make, || bar.inc(1))?;
     bar.finish_and_clear();
     let provenance = shepherd_rl::provenance::Provenance::capture();
     let out = Summary {

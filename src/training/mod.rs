@@ -991,8 +991,6 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = export(&agent)?;
             let net = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
-            let net_plain = net.clone();
-            let hysteresis_free = args.eval_switch_margin.is_none();
             let hysteresis = args
                 .eval_switch_margin
                 .map(|x| HysteresisSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat, x))
@@ -1012,18 +1010,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 ..ValidationConfig::default()
             };
             // A plain learned pair runs in lockstep (the same records, batched forwards).
-            let mlp_driver = (&driver as &dyn std::any::Any).downcast_ref::<MlpDriver>();
-            let s = match mlp_driver {
-                Some(d) if hysteresis_free && !sticky => crate::env::validate_lockstep(
-                    &eval_cfg,
-                    &v,
-                    &net_plain,
-                    d,
-                    crate::env::lockstep::DEFAULT_LANES,
-                    || {},
-                )?,
-                _ => validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?,
-            };
+            let s = validate(&eval_cfg, &v, |_| (selector(), driver.clone()), || {})?;
             state
                 .evals
                 .push((ep + 1, s.success_rate, finite(s.settling_time_mean), s.cm));

@@ -58,6 +58,7 @@ fn validation(c: &mut Criterion) {
             episodes: 8,
             seed: 0,
             threads: 1,
+            lanes: 0, // one episode at a time (the per-step cost of `validate`'s classic path)
             ..Default::default()
         };
         // Episode-steps of one call (episodes may end early), measured once up front.

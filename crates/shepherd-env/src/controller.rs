@@ -13,6 +13,13 @@ pub trait DrivingController: Send {
     fn idle(&mut self, herder: Vec2, params: &ModelParams) -> Vec2 {
         hold_at_goal_edge(herder, params)
     }
+
+    /// The plain driving network this controller is, if it is one (its commands are exactly
+    /// that [`MlpDriver`](crate::MlpDriver)'s): [`validate`](crate::validate) then runs the
+    /// episodes in lockstep with batched forwards. The default, `None`, is always correct.
+    fn as_mlp_driver(&self) -> Option<&crate::MlpDriver> {
+        None
+    }
 }
 
 impl<D: DrivingController + ?Sized> DrivingController for Box<D> {
@@ -21,6 +28,9 @@ impl<D: DrivingController + ?Sized> DrivingController for Box<D> {
     }
     fn idle(&mut self, herder: Vec2, params: &ModelParams) -> Vec2 {
         (**self).idle(herder, params)
+    }
+    fn as_mlp_driver(&self) -> Option<&crate::MlpDriver> {
+        (**self).as_mlp_driver()
     }
 }
 
@@ -92,6 +102,14 @@ pub trait TargetSelector: Send {
     fn uses_sensing(&self) -> bool {
         true
     }
+
+    /// The plain selection network this selector is, if it is one (its choices are exactly that
+    /// [`MlpSelector`](crate::MlpSelector)'s, nothing added): [`validate`](crate::validate)
+    /// then runs the episodes in lockstep with batched forwards. The default, `None`, is always
+    /// correct; wrappers that change the choices (sticky, hysteresis) keep it.
+    fn as_mlp_selector(&self) -> Option<&crate::MlpSelector> {
+        None
+    }
 }
 
 impl<S: TargetSelector + ?Sized> TargetSelector for Box<S> {
@@ -103,6 +121,9 @@ impl<S: TargetSelector + ?Sized> TargetSelector for Box<S> {
     }
     fn uses_sensing(&self) -> bool {
         (**self).uses_sensing()
+    }
+    fn as_mlp_selector(&self) -> Option<&crate::MlpSelector> {
+        (**self).as_mlp_selector()
     }
 }
 

@@ -74,6 +74,23 @@ impl DrivingController for MlpDriver {
         let a = self.action(&driving_observation(herder, target, velocity));
         self.command_of(a)
     }
+    fn as_mlp_driver(&self) -> Option<&MlpDriver> {
+        Some(self)
+    }
+}
+
+impl PartialEq for MlpDriver {
+    /// The same network and action scale (the scratch buffers do not count).
+    fn eq(&self, other: &Self) -> bool {
+        self.mlp == other.mlp && self.v_max_h == other.v_max_h
+    }
+}
+
+impl PartialEq for MlpSelector {
+    /// The same network (the scratch buffers do not count).
+    fn eq(&self, other: &Self) -> bool {
+        self.mlp == other.mlp
+    }
 }
 
 /// The selection network as a selector: input the herder's observation (`2(n̂ + m̂)` values),
@@ -116,6 +133,9 @@ impl TargetSelector for MlpSelector {
     fn select(&mut self, view: &HerderView<'_>) -> Option<usize> {
         let slot = self.mlp.argmax_with(view.obs, &mut self.scratch).ok()?;
         view.visible_targets.get(slot).copied()
+    }
+    fn as_mlp_selector(&self) -> Option<&MlpSelector> {
+        Some(self)
     }
 }
 

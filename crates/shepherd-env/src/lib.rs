@@ -67,7 +67,9 @@ pub use reward::DrivingReward;
 pub use rng::{episode_rng, stream};
 pub use settling::SettlingTracker;
 pub use shepherding::{Info, MultiStep, ShepherdingEnv};
-pub use validation::{ValidationConfig, ValidationSummary, validate, validation_episode};
+pub use validation::{
+    ValidationConfig, ValidationSummary, plain_pair, validate, validation_episode,
+};
 
 pub use plain_mlp;
 pub use shepherd_sim;

@@ -32,8 +32,9 @@ pub const DEFAULT_LANES: usize = 32;
 /// [`validate`](crate::validate) with the learned pair `(selector, driver)` on every herder,
 /// `lanes` episodes in flight per worker thread (see the module's documentation): the same
 /// [`ValidationSummary`] (records, rates, τ*, CM) as
-/// `validate(cfg, v, |_| (selector.clone(), driver.clone()), progress)`, except its wall time.
-/// `lanes = 0` is an error naming the field.
+/// `validate(cfg, v, |_| (selector.clone(), driver.clone()), progress)` one episode at a time,
+/// except its wall time (`validate` calls this for such a pair with `v.lanes`; here `lanes`
+/// is given and `v.lanes` is not read). `lanes = 0` is an error naming the field.
 ///
 /// ```
 /// use shepherd_env::plain_mlp::PlainMlp;
@@ -44,7 +45,9 @@ pub const DEFAULT_LANES: usize = 32;
 /// let mut cfg = cfg;
 /// cfg.horizon = 200;
 /// let v = ValidationConfig { episodes: 6, seed: 3, threads: 1, ..Default::default() };
-/// let a = validate(&cfg, &v, |_| (sel.clone(), drv.clone()), || {}).unwrap();
+/// // `lanes: 0`: one episode at a time (with lanes > 0, `validate` itself runs this pair in
+/// // lockstep).
+/// let a = validate(&cfg, &ValidationConfig { lanes: 0, ..v }, |_| (sel.clone(), drv.clone()), || {}).unwrap();
 /// let b = validate_lockstep(&cfg, &v, &sel, &drv, 4, || {}).unwrap();
 /// assert_eq!(a.records, b.records);
 /// ```

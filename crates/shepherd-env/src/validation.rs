@@ -10,6 +10,7 @@ use shepherd_sim::Engine;
 use crate::config::EnvConfig;
 use crate::controller::{DrivingController, TargetSelector};
 use crate::error::EnvError;
+use crate::learned::{MlpDriver, MlpSelector};
 use crate::record::EpisodeRecord;
 use crate::rng::episode_rng;
 use crate::shepherding::ShepherdingEnv;
@@ -38,6 +39,18 @@ pub struct ValidationConfig {
     /// not bit-identical, see [`shepherd_sim::Engine`]).
     #[serde(default)]
     pub engine: Engine,
+    /// Episodes in flight per worker when every episode's pair is one plain learned pair
+    /// ([`TargetSelector::as_mlp_selector`] and [`DrivingController::as_mlp_driver`]):
+    /// [`validate`] then steps that many episodes together with one batched forward per network
+    /// per step ([`validate_lockstep`](crate::validate_lockstep)), with the same records. 0 runs
+    /// every episode on its own, as any other pair is run. Default
+    /// [`DEFAULT_LANES`](crate::lockstep::DEFAULT_LANES).
+    #[serde(default = "default_lanes")]
+    pub lanes: usize,
+}
+
+fn default_lanes() -> usize {
+    crate::lockstep::DEFAULT_LANES
 }
 
 impl Default for ValidationConfig {
@@ -50,6 +63,7 @@ impl Default for ValidationConfig {
             capture_every: None,
             capture_episodes: 0,
             engine: Engine::Exact,
+            lanes: crate::lockstep::DEFAULT_LANES,
         }
     }
 }
@@ -176,6 +190,14 @@ pub(crate) fn episode_env<D: DrivingController>(
 /// (so stateful controllers are deterministic per episode), across threads with rayon.
 /// `progress` is called once per finished episode (from worker threads).
 ///
+/// When every episode's pair is the same plain learned pair (an [`MlpSelector`] whose sizes
+/// are the scenario's and an [`MlpDriver`], as [`TargetSelector::as_mlp_selector`] and
+/// [`DrivingController::as_mlp_driver`] report, also through a `Box`) and `v.lanes > 0`, the
+/// episodes run in lockstep ([`validate_lockstep`](crate::validate_lockstep)): the same
+/// records, faster. `make` is called once per episode either way (up front when the pairs are
+/// plain; only if episodes `0..k` get one plain pair and episode `k` another are `make(0..k)`
+/// called twice).
+///
 /// ```
 /// use shepherd_env::{DrivingController, FirstVisible, Scenario, ValidationConfig, validate};
 /// use shepherd_env::shepherd_sim::Vec2;
@@ -210,9 +232,28 @@ where
     P: Fn() + Sync,
 {
     check_run(cfg, v)?;
+    // Episode 0's pair when it was built to look for a plain pair and is not one.
+    let mut first = None;
+    if v.lanes > 0 {
+        match probe(cfg, v, &make) {
+            Probe::Plain(selector, driver) => {
+                return crate::lockstep::validate_lockstep(
+                    cfg, v, &selector, &driver, v.lanes, progress,
+                );
+            }
+            Probe::First(selector, driver) => first = Some((selector, driver)),
+            Probe::Mixed => {}
+        }
+    }
+    let first = std::sync::Mutex::new(first);
     let start = Instant::now();
     let run = |i: u64| -> Result<EpisodeRecord, EnvError> {
-        let (selector, driver) = make(i);
+        let built = if i == 0 {
+            first.lock().map_or(None, |mut f| f.take())
+        } else {
+            None
+        };
+        let (selector, driver) = built.unwrap_or_else(|| make(i));
         let rec = validation_episode(cfg, v, i, selector, driver)?;
         progress();
         Ok(rec)
@@ -224,6 +265,58 @@ where
         records?,
         start.elapsed().as_secs_f64(),
     ))
+}
+
+/// What [`validate`] finds when it looks for a plain learned pair.
+enum Probe<S, D> {
+    /// Every episode gets this pair (`make` was called once per episode).
+    Plain(MlpSelector, MlpDriver),
+    /// Episode 0's pair is not a plain learned pair for this scenario (`make` was called for
+    /// episode 0 only; the pair is kept for it).
+    First(S, D),
+    /// Episodes `0..k` got one plain pair and episode `k` another (`make` will be called again
+    /// for them: such a `make` is unusual).
+    Mixed,
+}
+
+fn probe<S, D, F>(cfg: &EnvConfig, v: &ValidationConfig, make: &F) -> Probe<S, D>
+where
+    S: TargetSelector,
+    D: DrivingController,
+    F: Fn(u64) -> (S, D),
+{
+    let (s0, d0) = make(0);
+    let pair = match (s0.as_mlp_selector(), d0.as_mlp_driver()) {
+        (Some(s), Some(d)) if s.sizes() == (cfg.n_hat, cfg.m_hat) => (s.clone(), d.clone()),
+        _ => return Probe::First(s0, d0),
+    };
+    for i in 1..v.episodes {
+        let (s, d) = make(i);
+        if s.as_mlp_selector() != Some(&pair.0) || d.as_mlp_driver() != Some(&pair.1) {
+            return Probe::Mixed;
+        }
+    }
+    Probe::Plain(pair.0, pair.1)
+}
+
+/// The plain learned pair every episode of `v` gets from `make`, if they all get the same one
+/// and its selection network senses the scenario's `(n̂, m̂)`: what [`validate`] runs in
+/// lockstep when `v.lanes > 0` (`None`: one episode at a time). Calls `make` for every episode
+/// (for episode 0 only if its pair is not a plain one).
+pub fn plain_pair<S, D, F>(
+    cfg: &EnvConfig,
+    v: &ValidationConfig,
+    make: &F,
+) -> Option<(MlpSelector, MlpDriver)>
+where
+    S: TargetSelector,
+    D: DrivingController,
+    F: Fn(u64) -> (S, D),
+{
+    match probe(cfg, v, make) {
+        Probe::Plain(s, d) => Some((s, d)),
+        _ => None,
+    }
 }
 
 /// Runs `work` on `threads` rayon workers (0: rayon's global pool, all cores).

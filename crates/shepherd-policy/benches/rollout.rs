@@ -35,6 +35,7 @@ fn rollout(c: &mut Criterion) {
             episodes,
             seed: 0,
             threads: 1,
+            lanes: 0, // one episode at a time, each ISA's kernel per row
             ..Default::default()
         };
         let mut reference = None;

@@ -50,6 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         episodes,
         seed: 0,
         threads: 1,
+        lanes: 0, // `validate` one episode at a time; lockstep is asked for explicitly below
         ..Default::default()
     };
     let isa = Isa::detected();
