@@ -184,3 +184,50 @@ fn a_heuristic_behaviour_acts_instead_of_the_network() {
     assert!(e.contains("nosuch"), "{e}");
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn greedy_evaluations_in_lockstep_give_the_same_run() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-evlanes-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let run = |lanes: &str| {
+        let out = tmp.join(format!("lanes-{lanes}"));
+        let args = SelectionArgs::parse_from([
+            "train_selection",
+            "--herders",
+            "2",
+            "--episodes",
+            "4",
+            "--horizon",
+            "300",
+            "--nw",
+            "20",
+            "--learning-starts",
+            "10",
+            "--batch-size",
+            "8",
+            "--eval-every",
+            "2",
+            "--eval-episodes",
+            "5",
+            "--eval-lanes",
+            lanes,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+        let r = train_selection(&args, driver).unwrap();
+        let net = std::fs::read(&r.files[0]).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+        (net, json["evaluations"].clone())
+    };
+    let (net0, evals0) = run("0");
+    let (net32, evals32) = run("32");
+    assert_eq!(
+        evals0, evals32,
+        "the same evaluations one at a time and in lockstep"
+    );
+    assert_eq!(evals0.as_array().map(|a| a.len()), Some(2));
+    assert_eq!(net0, net32, "the same selected network");
+    std::fs::remove_dir_all(&tmp).ok();
+}

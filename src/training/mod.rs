@@ -251,6 +251,12 @@ pub struct SelectionArgs {
     /// Seed of the evaluation episodes (apart from the validation seeds).
     #[arg(long, default_value_t = 1_000_000)]
     pub eval_seed: u64,
+    /// Evaluation episodes in flight at once when the evaluated pair is a plain learned pair
+    /// (lockstep, batched forwards: the same results; `validate --lanes`); 0 runs them one at a
+    /// time.
+    #[arg(long, default_value_t = crate::env::lockstep::DEFAULT_LANES)]
+    #[serde(default = "default_eval_lanes")]
+    pub eval_lanes: usize,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
@@ -281,6 +287,10 @@ pub struct SelectionArgs {
 
 // Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
 // arguments lack them.
+fn default_eval_lanes() -> usize {
+    crate::env::lockstep::DEFAULT_LANES
+}
+
 fn default_exploration_schedule() -> String {
     "exponential".into()
 }
@@ -1007,6 +1017,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 episodes: args.eval_episodes,
                 seed: args.eval_seed,
                 threads: 1,
+                lanes: args.eval_lanes,
                 ..ValidationConfig::default()
             };
             // A plain learned pair runs in lockstep (the same records, batched forwards).

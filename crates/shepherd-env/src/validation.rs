@@ -236,7 +236,8 @@ where
     let mut first = None;
     if v.lanes > 0 {
         match probe(cfg, v, &make) {
-            Probe::Plain(selector, driver) => {
+            Probe::Plain(pair) => {
+                let (selector, driver) = *pair;
                 return crate::lockstep::validate_lockstep(
                     cfg, v, &selector, &driver, v.lanes, progress,
                 );
@@ -270,7 +271,7 @@ where
 /// What [`validate`] finds when it looks for a plain learned pair.
 enum Probe<S, D> {
     /// Every episode gets this pair (`make` was called once per episode).
-    Plain(MlpSelector, MlpDriver),
+    Plain(Box<(MlpSelector, MlpDriver)>),
     /// Episode 0's pair is not a plain learned pair for this scenario (`make` was called for
     /// episode 0 only; the pair is kept for it).
     First(S, D),
@@ -296,7 +297,7 @@ where
             return Probe::Mixed;
         }
     }
-    Probe::Plain(pair.0, pair.1)
+    Probe::Plain(Box::new(pair))
 }
 
 /// The plain learned pair every episode of `v` gets from `make`, if they all get the same one
@@ -314,7 +315,7 @@ where
     F: Fn(u64) -> (S, D),
 {
     match probe(cfg, v, make) {
-        Probe::Plain(s, d) => Some((s, d)),
+        Probe::Plain(pair) => Some(*pair),
         _ => None,
     }
 }
