@@ -594,15 +594,14 @@ impl Policy {
         seed: u64,
         episode: u64,
     ) -> Result<Controllers, HerdabilityError> {
-        let need = no_networks;
         let selector: Box<dyn TargetSelector> = match self.selector {
-            SelectorChoice::Learned => Box::new(nets.ok_or_else(need)?.selector(cfg)?),
+            SelectorChoice::Learned => Box::new(nets.ok_or_else(no_networks)?.selector(cfg)?),
             SelectorChoice::Heuristic(k) => {
                 k.build(seed ^ episode.wrapping_mul(0x9E37_79B9_7F4A_7C15))
             }
         };
         let driver: Box<dyn DrivingController> = match self.driver {
-            DriverChoice::Learned => Box::new(nets.ok_or_else(need)?.driver(cfg)?),
+            DriverChoice::Learned => Box::new(nets.ok_or_else(no_networks)?.driver(cfg)?),
             DriverChoice::Rule => Box::new(LocalDrivingRule::for_lambda(5.0, cfg.model.lambda)?),
         };
         Ok((selector, driver))

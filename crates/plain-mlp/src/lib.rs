@@ -980,7 +980,8 @@ fn affine_rows<const SSE: bool>(
     // The rows' lists of non-zero inputs lie back to back in `idx` (and their values in
     // `val`): at a row stride of `d` (a power of two for the shipped networks) every row's
     // list of one tile would fall on the same few L1 sets and evict the tile.
-    // `cnt[r · (tiles + 1) + t]`: where row r's non-zero inputs of tile t begin in `idx`.
+    // `cnt[r · tiles + t]`: where row r's non-zero inputs of tile t begin in `idx` (the last
+    // entry, `cnt[rows · tiles]`, is where the lists end).
     const KT: usize = 64;
     let tiles = d.div_ceil(KT);
     cnt.clear();
@@ -1020,12 +1021,15 @@ fn affine_rows<const SSE: bool>(
     }
     // The last `n − full` outputs: a panel of 8·k outputs, all of a row's inputs in one pass
     // (it is at most `d · 56` weights, which stay in cache without tiling).
+    let tw = tail_width(n);
+    if tw == 0 {
+        return;
+    }
     let pt = &panel[full * d..];
     for (r, or) in out.chunks_exact_mut(n).enumerate() {
         let (lo, hi) = (cnt[r * tiles], cnt[(r + 1) * tiles]);
         let (ir, vr, o) = (&idx[lo..hi], &val[lo..hi], &mut or[full..]);
-        match tail_width(n) {
-            0 => {}
+        match tw {
             8 => accumulate_tail::<8>(o, ir, vr, pt),
             16 => accumulate_tail::<16>(o, ir, vr, pt),
             24 => accumulate_tail::<24>(o, ir, vr, pt),
