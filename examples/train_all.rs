@@ -9,8 +9,9 @@
 //! line), so `--resume` takes neither `--recipe` nor `--quick`.
 //!
 //! The recipe is `shepherd_rl::training::recipe::shipped` (docs/REPRODUCTION.md §3): driving
-//! stage 1, a wide-domain stage 2, a refinement and their mean; the 1h5t selection network; a
-//! cooperative base run, a shaped fine-tune, two fine-tunes with the averaged driver and the
+//! stage 1, a wide-domain stage 2, a refinement, two means of its checkpoints and the one with
+//! fewer 1h1t failures (`select_driver`); the 1h5t selection network; a cooperative base run, a
+//! shaped fine-tune, two fine-tunes with that driver and the
 //! mean of 33 of their checkpoints. Independent stages run side by side (`--jobs`, default 2),
 //! each into `<out>/<stage>/`, resumable from its own checkpoints. At the end the three
 //! networks are validated like the Table (1h1t, 1h5t, 2h5t and 2h5t robustness on seeds

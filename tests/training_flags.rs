@@ -231,3 +231,86 @@ fn greedy_evaluations_in_lockstep_give_the_same_run() {
     assert_eq!(net0, net32, "the same selected network");
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn driving_save_every_eval_keeps_each_evaluated_network() {
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvsave-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let args = DrivingArgs::parse_from([
+        "train_driving",
+        "--episodes",
+        "4",
+        "--horizon",
+        "300",
+        "--learning-starts",
+        "100",
+        "--batch-size",
+        "8",
+        "--per-quadrant",
+        "0",
+        "--eval-every",
+        "2",
+        "--eval-episodes",
+        "3",
+        "--save-every-eval",
+        "--out",
+        tmp.to_str().unwrap(),
+    ]);
+    train_driving(&args, &StopSignal::never()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tmp.join("run.json")).unwrap()).unwrap();
+    let best = json["best_eval_episode"].as_u64().unwrap();
+    let net = |name: &str| PlainMlp::from_safetensors_file(tmp.join(name)).unwrap();
+    // One file per evaluation; the selected network is the one saved at its episode, and the
+    // two evaluated networks differ (training happened between them).
+    let (ep2, ep4) = (
+        net("driving-ep2.safetensors"),
+        net("driving-ep4.safetensors"),
+    );
+    assert_ne!(ep2, ep4);
+    assert_eq!(
+        net("driving.safetensors"),
+        net(&format!("driving-ep{best}.safetensors"))
+    );
+    assert!(!tmp.join("driving-ep6.safetensors").exists());
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn select_driver_copies_the_candidate_with_fewest_failures() {
+    use shepherd_rl::training::select::{SelectDriverArgs, select_driver};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-select-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    std::fs::create_dir_all(&tmp).unwrap();
+    // A random network and the shipped driver: the shipped one fails less and is chosen,
+    // whichever comes first.
+    let random = tmp.join("random.safetensors");
+    let random_net = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 5).unwrap();
+    std::fs::write(&random, safetensors_bytes(&random_net).unwrap()).unwrap();
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("crates/shepherd-policy/pretrained/driving.safetensors");
+    for order in [[&random, &shipped], [&shipped, &random]] {
+        let out = tmp.join("chosen.safetensors");
+        let args = SelectDriverArgs::parse_from([
+            "select_driver",
+            "--episodes",
+            "6",
+            "--out",
+            out.to_str().unwrap(),
+            order[0].to_str().unwrap(),
+            order[1].to_str().unwrap(),
+        ]);
+        select_driver(&args).unwrap();
+        assert_eq!(
+            std::fs::read(&out).unwrap(),
+            std::fs::read(&shipped).unwrap()
+        );
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.with_extension("json")).unwrap()).unwrap();
+        assert_eq!(json["evaluations"].as_array().map(|a| a.len()), Some(2));
+        assert_eq!(json["chosen"].as_str(), shipped.to_str());
+    }
+    std::fs::remove_dir_all(&tmp).ok();
+}

@@ -36,7 +36,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite, write_result,
+    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite,
+    safetensors_bytes, write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -171,6 +172,11 @@ pub struct DrivingArgs {
     /// (0: the 1h1t evaluation alone decides).
     #[arg(long, default_value_t = 0)]
     pub eval_p2p_episodes: u64,
+    /// Also keep every evaluated network as `<out>/driving-ep<N>.safetensors` (for
+    /// `average_networks`: a mean of a refinement's checkpoints).
+    #[arg(long, default_value_t = false)]
+    #[serde(default)]
+    pub save_every_eval: bool,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
@@ -582,6 +588,12 @@ fn run_driving(
             state
                 .evals
                 .push((ep + 1, s.success_rate, finite(s.settling_time_mean), p2p));
+            if args.save_every_eval {
+                crate::dqn::checkpoint::write_atomic(
+                    &args.out.join(format!("driving-ep{}.safetensors", ep + 1)),
+                    &safetensors_bytes(&mlp)?,
+                )?;
+            }
             let score = p2p.map_or(s.success_rate, |p| 0.5 * (s.success_rate + p));
             let better = BestNetwork::consider(
                 &mut best,

@@ -27,6 +27,7 @@ pub mod driving;
 pub mod es;
 pub mod imitation;
 pub mod recipe;
+pub mod select;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]

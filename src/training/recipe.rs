@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::average::{AverageArgs, average_networks};
 use super::driving::{DrivingArgs, resume_driving, train_driving};
+use super::select::{SelectDriverArgs, select_driver};
 use super::{SelectionArgs, load_driver, resume_selection, train_selection_until};
 use crate::dqn::checkpoint::write_atomic;
 use crate::resume::{Checkpoints, StopSignal};
@@ -33,6 +34,8 @@ pub enum Task {
     Selection(Box<SelectionArgs>),
     /// `average_networks` with these arguments.
     Average(AverageArgs),
+    /// `select_driver` with these arguments.
+    Select(SelectDriverArgs),
 }
 
 /// One stage of a recipe.
@@ -83,6 +86,7 @@ fn stage(
             Task::Selection(Box::new(SelectionArgs::try_parse_from(&argv)?))
         }
         "average_networks" => Task::Average(AverageArgs::try_parse_from(&argv)?),
+        "select_driver" => Task::Select(SelectDriverArgs::try_parse_from(&argv)?),
         other => anyhow::bail!("unknown program {other}"),
     };
     Ok(Stage {
@@ -145,9 +149,21 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
                       --eval-episodes 100";
     let (aa_first, aa_step) = (n(2000, 2), n(200, 2));
     let (ae_first, ae_step) = (n(1000, 2), n(200, 2));
+    // The refinement's checkpoints (one every 10 episodes) in the two candidate means:
+    // episodes 100-300 (21) and 150-300 (16).
+    let (dr_mid, dr_late, dr_step) = (n(100, 2), n(150, 4), n(10, 2));
+    let refine_ckpts = |first: u64| -> Vec<String> {
+        (first..=n(300, 4))
+            .step_by(dr_step as usize)
+            .map(|e| p("driving-refine", &format!("driving-ep{e}.safetensors")))
+            .collect()
+    };
     let mut stages = vec![
         // Driving: stage 1 from random initialisation, stage 2 on a wider domain, a
-        // refinement, and the mean of the last two.
+        // refinement that keeps a network every 10 episodes, two means of its checkpoints
+        // (episodes 100-300 and 150-300), and of those the one with fewer failures in 10,000
+        // 1h1t episodes: far fewer failures, on two training trajectories, than the earlier
+        // mean of stage 2 and the refinement's best (docs/REPRODUCTION.md §3, session 16).
         stage(
             "driving-1",
             &[],
@@ -182,25 +198,51 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
                 format!(
                     "--seed 0 --init {} --exploration-rate 0.03 --learning-rate 5e-5 \
                      --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
-                     --eval-episodes 1000 --eval-p2p-episodes {} --episodes {}",
+                     --eval-episodes 1000 --eval-every 10 --save-every-eval --episodes {}",
                     p("driving-2", "driving.safetensors"),
-                    n(200, 1),
-                    n(150, 4)
+                    n(300, 4)
                 ),
                 shrink_driving,
             ),
             out,
         )?,
         stage(
-            "driving",
-            &["driving-2", "driving-refine"],
+            "driving-mid",
+            &["driving-refine"],
             "average_networks",
-            vec![
-                "--out".into(),
-                p("driving", "driving.safetensors"),
-                p("driving-2", "driving.safetensors"),
-                p("driving-refine", "driving.safetensors"),
-            ],
+            [
+                vec!["--out".into(), p("driving-mid", "driving.safetensors")],
+                refine_ckpts(dr_mid),
+            ]
+            .concat(),
+            out,
+        )?,
+        stage(
+            "driving-late",
+            &["driving-refine"],
+            "average_networks",
+            [
+                vec!["--out".into(), p("driving-late", "driving.safetensors")],
+                refine_ckpts(dr_late),
+            ]
+            .concat(),
+            out,
+        )?,
+        stage(
+            "driving",
+            &["driving-mid", "driving-late"],
+            "select_driver",
+            [
+                flags(&format!("--episodes {}", n(10_000, 20))),
+                extra.all.clone(),
+                vec![
+                    "--out".into(),
+                    p("driving", "driving.safetensors"),
+                    p("driving-mid", "driving.safetensors"),
+                    p("driving-late", "driving.safetensors"),
+                ],
+            ]
+            .concat(),
             out,
         )?,
         // The 1h5t selection network, with the stage-2 driver.
@@ -525,6 +567,16 @@ fn run_stage(
         }
         Task::Average(args) => {
             let summary = average_networks(args)?;
+            Some(report(
+                None,
+                started.elapsed().as_secs_f64(),
+                None,
+                args.out.clone(),
+                serde_json::Value::String(summary),
+            ))
+        }
+        Task::Select(args) => {
+            let summary = select_driver(args)?;
             Some(report(
                 None,
                 started.elapsed().as_secs_f64(),
