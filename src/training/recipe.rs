@@ -151,9 +151,9 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
     let (ae_first, ae_step) = (n(1000, 2), n(200, 2));
     // The refinement's checkpoints (one every 10 episodes) in the two candidate means:
     // episodes 100-300 (21) and 150-300 (16).
-    let (dr_mid, dr_late, dr_step) = (n(100, 2), n(150, 4), n(10, 2));
+    let (refine_episodes, dr_mid, dr_late, dr_step) = (n(300, 4), n(100, 2), n(150, 4), n(10, 2));
     let refine_ckpts = |first: u64| -> Vec<String> {
-        (first..=n(300, 4))
+        (first..=refine_episodes)
             .step_by(dr_step as usize)
             .map(|e| p("driving-refine", &format!("driving-ep{e}.safetensors")))
             .collect()
@@ -200,7 +200,7 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
                      --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
                      --eval-episodes 1000 --eval-every 10 --save-every-eval --episodes {}",
                     p("driving-2", "driving.safetensors"),
-                    n(300, 4)
+                    refine_episodes
                 ),
                 shrink_driving,
             ),
@@ -527,6 +527,16 @@ fn run_stage(
         result,
         selected,
     };
+    // A stage that runs once to its end (averaging, choosing): its one-line summary.
+    let one_shot = |summary: String, out: &Path| {
+        report(
+            None,
+            started.elapsed().as_secs_f64(),
+            None,
+            out.to_path_buf(),
+            serde_json::Value::String(summary),
+        )
+    };
     let r = match &stage.task {
         Task::Driving(args) => {
             let run = if resumable {
@@ -565,26 +575,8 @@ fn run_stage(
                 )
             })
         }
-        Task::Average(args) => {
-            let summary = average_networks(args)?;
-            Some(report(
-                None,
-                started.elapsed().as_secs_f64(),
-                None,
-                args.out.clone(),
-                serde_json::Value::String(summary),
-            ))
-        }
-        Task::Select(args) => {
-            let summary = select_driver(args)?;
-            Some(report(
-                None,
-                started.elapsed().as_secs_f64(),
-                None,
-                args.out.clone(),
-                serde_json::Value::String(summary),
-            ))
-        }
+        Task::Average(args) => Some(one_shot(average_networks(args)?, &args.out)),
+        Task::Select(args) => Some(one_shot(select_driver(args)?, &args.out)),
     };
     if let Some(r) = &r {
         write_atomic(&dir.join(STAGE_FILE), &serde_json::to_vec_pretty(r)?)?;
