@@ -13,9 +13,10 @@
 //! fewer 1h1t failures (`select_driver`); the 1h5t selection network; a cooperative base run, a
 //! shaped fine-tune, two fine-tunes with that driver and the
 //! mean of 33 of their checkpoints. Independent stages run side by side (`--jobs`, default 2),
-//! each into `<out>/<stage>/`, resumable from its own checkpoints. At the end the three
-//! networks are validated like the Table (1h1t, 1h5t, 2h5t and 2h5t robustness on seeds
-//! `--table-seeds`, `--table-episodes` each) and `<out>/report.json` lists every stage's
+//! each into `<out>/<stage>/`, resumable from its own checkpoints. The three networks are
+//! validated like the Table (1h1t, 1h5t, 2h5t and 2h5t robustness on seeds `--table-seeds`,
+//! `--table-episodes` each), one stage per row and seed that starts as soon as its networks
+//! exist (`shepherd_rl::training::table`), and `<out>/report.json` lists every stage's
 //! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
 //! stage for a few short episodes (CI: it checks the plumbing, not the networks).
 //!
@@ -32,15 +33,12 @@ use clap::Parser;
 use serde::Deserialize;
 use serde::Serialize;
 use shepherd_rl::dqn::checkpoint::write_atomic;
-use shepherd_rl::env::plain_mlp::PlainMlp;
-use shepherd_rl::env::{
-    FirstVisible, MlpDriver, MlpSelector, Scenario, ValidationConfig, ValidationSummary, validate,
-};
 use shepherd_rl::model_args::ModelArgs;
 use shepherd_rl::provenance::Provenance;
 use shepherd_rl::resume::StopSignal;
 use shepherd_rl::sim::ModelParams;
 use shepherd_rl::training::recipe::{self, Size, StageReport};
+use shepherd_rl::training::table;
 
 #[derive(Parser, Debug, Serialize)]
 #[command(about = "Train every shipped network from scratch (the shipped recipe), then validate")]
@@ -73,8 +71,8 @@ struct Args {
     /// Validation seeds of the Table.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     table_seeds: Vec<u64>,
-    /// Threads of the Table's validation.
-    #[arg(long, default_value_t = 2)]
+    /// Threads of each Table stage (one row on one seed; the stages run `--jobs` at once).
+    #[arg(long, default_value_t = 1)]
     threads: usize,
     /// Targets m of the selection networks (default: the paper's 5): every selection stage
     /// trains with it and the Table's 1h5t and 2h5t rows become 1h<m>t and 2h<m>t.
@@ -94,15 +92,17 @@ struct TableSpec {
 }
 const TABLE_SPEC: &str = "table-spec.json";
 
-#[derive(Serialize)]
-struct TableRow {
-    row: String,
-    seed: u64,
-    goal: &'static str,
-    success_rate: f64,
-    settling_time_mean: Option<f64>,
-    cm: Option<f64>,
-    episodes: u64,
+/// The Table's stages: one per row and seed, each started as soon as the networks it
+/// validates exist (the 1h5t rows wait for the selection stage, the others do not).
+fn table_of(args: &Args, spec: &TableSpec) -> Vec<recipe::Stage> {
+    table::table_stages(
+        &args.out,
+        &args.table_seeds,
+        args.table_episodes,
+        args.threads,
+        spec.targets,
+        &spec.model,
+    )
 }
 
 fn main() {
@@ -158,7 +158,7 @@ fn run() -> Result<()> {
             if let Some(m) = args.targets {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
-            let stages = match args.recipe.as_deref().unwrap_or("shipped") {
+            let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
                 "shipped" => recipe::shipped(&args.out, size, &pass)?,
                 "paper" => recipe::paper(&args.out, size, &pass)?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
@@ -169,12 +169,20 @@ fn run() -> Result<()> {
             };
             // The model is checked before any stage starts.
             spec.model.apply(ModelParams::default())?;
+            if args.table_episodes > 0 {
+                stages.extend(table_of(&args, &spec));
+            }
             // (A run started before plans were saved resumes from the flags given again.)
             recipe::save_plan(&args.out, &stages)?;
             write_atomic(&spec_path, &serde_json::to_vec_pretty(&spec)?)?;
             (stages, spec)
         }
     };
+    // A plan saved before the Table was a part of it gets the flags' Table.
+    let mut stages = stages;
+    if resume && args.table_episodes > 0 && !stages.iter().any(table::is_table_stage) {
+        stages.extend(table_of(&args, &spec));
+    }
     let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
     if reports.iter().any(Option::is_none) {
         println!(
@@ -183,101 +191,18 @@ fn run() -> Result<()> {
         );
         return Ok(());
     }
-    let reports: Vec<StageReport> = reports.into_iter().flatten().collect();
-    let result = |name: &str| -> Result<PlainMlp> {
-        let r = reports
-            .iter()
-            .find(|r| r.name == name)
-            .expect("a recipe stage");
-        Ok(PlainMlp::from_safetensors_file(&r.result)?)
-    };
-    let (driving, selection, cooperative) = (
-        result("driving")?,
-        result("selection")?,
-        result("cooperative")?,
-    );
-
-    // 2. The Table: the three networks on the validation protocol.
+    // 2. The Table, from its stages' rows.
     let mut table = Vec::new();
-    let m = spec.targets.unwrap_or(5);
-    for &seed in &args.table_seeds {
-        for (row, scenario, goal, robust) in [
-            (
-                "1h1t driving",
-                Scenario::Driving1h1t,
-                "100 %, τ* ≤ 682",
-                false,
-            ),
-            ("1h5t selection", Scenario::Selection1h5t, "≥ 95 %", false),
-            (
-                "2h5t cooperative",
-                Scenario::Cooperative2h5t,
-                "100 %, τ* ≤ 3197, CM ≥ 0.9",
-                false,
-            ),
-            (
-                "2h5t robustness",
-                Scenario::Cooperative2h5t,
-                "≥ 99.8 %",
-                true,
-            ),
-        ] {
-            if args.table_episodes == 0 {
-                break;
-            }
-            let mut cfg = scenario.config();
-            cfg.model = spec.model.apply(cfg.model)?;
-            if scenario != Scenario::Driving1h1t {
-                cfg.targets = m;
-                cfg.m_hat = m;
-            }
-            let row = row.replace("5t", &format!("{m}t"));
-            let v = ValidationConfig {
-                episodes: args.table_episodes,
-                seed,
-                robust: robust.then_some(0.1),
-                threads: args.threads,
-                ..ValidationConfig::default()
-            };
-            let driver = || MlpDriver::new(driving.clone(), cfg.model.v_max_h);
-            let s: ValidationSummary = match scenario {
-                Scenario::Driving1h1t => {
-                    let d = driver()?;
-                    validate(&cfg, &v, |_| (FirstVisible, d.clone()), || {})?
-                }
-                _ => {
-                    let net = if scenario == Scenario::Selection1h5t {
-                        &selection
-                    } else {
-                        &cooperative
-                    };
-                    let sel = MlpSelector::new(net.clone(), cfg.n_hat, cfg.m_hat)?;
-                    let d = driver()?;
-                    // A plain learned pair: `validate` runs it in lockstep.
-                    validate(&cfg, &v, |_| (sel.clone(), d.clone()), || {})?
-                }
-            };
-            let tau = s
-                .settling_time_mean
-                .is_finite()
-                .then_some(s.settling_time_mean);
-            println!(
-                "{row:<18} seed {seed}: success {:.1} %, τ* {}, CM {} ({} episodes; goal {goal})",
-                100.0 * s.success_rate,
-                tau.map_or("–".into(), |t| format!("{t:.0}")),
-                s.cm.map_or("–".into(), |c| format!("{c:.3}")),
-                s.episodes
-            );
-            table.push(TableRow {
-                row,
-                seed,
-                goal,
-                success_rate: s.success_rate,
-                settling_time_mean: tau,
-                cm: s.cm,
-                episodes: s.episodes,
-            });
+    let mut trained = Vec::new();
+    for (stage, report) in stages.iter().zip(reports.into_iter().flatten()) {
+        if table::is_table_stage(stage) {
+            table.push(table::read_row(&report.result)?);
+        } else {
+            trained.push(report);
         }
+    }
+    for row in &table {
+        println!("{}", row.line());
     }
 
     // 3. The report.
@@ -287,14 +212,14 @@ fn run() -> Result<()> {
         args: &'a Args,
         stages: &'a [StageReport],
         training_wall_s: f64,
-        table: &'a [TableRow],
+        table: &'a [table::TableRow],
         wall_s: f64,
     }
-    let training_wall_s = reports.iter().map(|r| r.wall_s).sum();
+    let training_wall_s = trained.iter().map(|r| r.wall_s).sum();
     let report = Report {
         provenance: &provenance,
         args: &args,
-        stages: &reports,
+        stages: &trained,
         training_wall_s,
         table: &table,
         wall_s: start.elapsed().as_secs_f64(),
@@ -303,7 +228,7 @@ fn run() -> Result<()> {
     write_atomic(&path, &serde_json::to_vec_pretty(&report)?)?;
     println!(
         "train_all: {} stages ({:.0} s of stage time), this invocation {:.0} s; wrote {}",
-        reports.len(),
+        trained.len(),
         training_wall_s,
         start.elapsed().as_secs_f64(),
         path.display()

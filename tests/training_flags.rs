@@ -186,11 +186,11 @@ fn a_heuristic_behaviour_acts_instead_of_the_network() {
 }
 
 #[test]
-fn greedy_evaluations_in_lockstep_give_the_same_run() {
+fn greedy_evaluations_in_lockstep_or_on_two_threads_give_the_same_run() {
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-evlanes-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
-    let run = |lanes: &str| {
-        let out = tmp.join(format!("lanes-{lanes}"));
+    let run = |lanes: &str, threads: &str| {
+        let out = tmp.join(format!("lanes-{lanes}-threads-{threads}"));
         let args = SelectionArgs::parse_from([
             "train_selection",
             "--herders",
@@ -211,6 +211,8 @@ fn greedy_evaluations_in_lockstep_give_the_same_run() {
             "5",
             "--eval-lanes",
             lanes,
+            "--eval-threads",
+            threads,
             "--out",
             out.to_str().unwrap(),
         ]);
@@ -221,14 +223,20 @@ fn greedy_evaluations_in_lockstep_give_the_same_run() {
             serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
         (net, json["evaluations"].clone())
     };
-    let (net0, evals0) = run("0");
-    let (net32, evals32) = run("32");
+    let (net0, evals0) = run("0", "1");
+    let (net32, evals32) = run("32", "1");
+    let (net32t2, evals32t2) = run("32", "2");
+    let (net0t2, evals0t2) = run("0", "2");
     assert_eq!(
         evals0, evals32,
         "the same evaluations one at a time and in lockstep"
     );
+    assert_eq!(evals32, evals32t2, "the same evaluations on two threads");
+    assert_eq!(evals0, evals0t2, "the same evaluations on two threads");
     assert_eq!(evals0.as_array().map(|a| a.len()), Some(2));
     assert_eq!(net0, net32, "the same selected network");
+    assert_eq!(net32, net32t2, "the same selected network on two threads");
+    assert_eq!(net0, net0t2, "the same selected network on two threads");
     std::fs::remove_dir_all(&tmp).ok();
 }
 

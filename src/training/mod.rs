@@ -28,6 +28,7 @@ pub mod es;
 pub mod imitation;
 pub mod recipe;
 pub mod select;
+pub mod table;
 
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
@@ -258,6 +259,12 @@ pub struct SelectionArgs {
     #[arg(long, default_value_t = crate::env::lockstep::DEFAULT_LANES)]
     #[serde(default = "default_eval_lanes")]
     pub eval_lanes: usize,
+    /// Threads of each greedy evaluation (its episodes are split across them; every
+    /// episode has its own random stream, so the results are the same for any number; 0: all
+    /// cores).
+    #[arg(long, default_value_t = 1)]
+    #[serde(default = "one")]
+    pub eval_threads: usize,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
@@ -288,6 +295,10 @@ pub struct SelectionArgs {
 
 // Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
 // arguments lack them.
+fn one() -> usize {
+    1
+}
+
 fn default_eval_lanes() -> usize {
     crate::env::lockstep::DEFAULT_LANES
 }
@@ -1017,7 +1028,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
             let v = ValidationConfig {
                 episodes: args.eval_episodes,
                 seed: args.eval_seed,
-                threads: 1,
+                threads: args.eval_threads,
                 lanes: args.eval_lanes,
                 ..ValidationConfig::default()
             };

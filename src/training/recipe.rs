@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::average::{AverageArgs, average_networks};
 use super::driving::{DrivingArgs, resume_driving, train_driving};
 use super::select::{SelectDriverArgs, select_driver};
+use super::table::{TableRowArgs, table_row};
 use super::{SelectionArgs, load_driver, resume_selection, train_selection_until};
 use crate::dqn::checkpoint::write_atomic;
 use crate::resume::{Checkpoints, StopSignal};
@@ -36,6 +37,8 @@ pub enum Task {
     Average(AverageArgs),
     /// `select_driver` with these arguments.
     Select(SelectDriverArgs),
+    /// One row of the validation Table (`validate`; see [`super::table`]).
+    Table(Box<TableRowArgs>),
 }
 
 /// One stage of a recipe.
@@ -245,14 +248,16 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
             .concat(),
             out,
         )?,
-        // The 1h5t selection network, with the stage-2 driver.
+        // The 1h5t selection network, with the stage-2 driver. The recipe's longest stage: its
+        // greedy evaluations take both cores (the same results as one), so it gains on the
+        // cooperative chain beside it, which has time to spare.
         stage(
             "selection",
             &["driving-2"],
             "train_selection",
             selection_trainer(
                 format!(
-                    "--seed 0 --driver {} {coop_flags} --episodes {}",
+                    "--seed 0 --driver {} {coop_flags} --eval-threads 2 --episodes {}",
                     p("driving-2", "driving.safetensors"),
                     n(20_000, 4)
                 ),
@@ -261,7 +266,11 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
             out,
         )?,
         // The cooperative network: a base run, a shaped fine-tune, two fine-tunes with the
-        // averaged driver, and the mean of 33 of their checkpoints.
+        // averaged driver, and the mean of 33 of their checkpoints. The base run's best
+        // evaluation was at episode 3600 of the 10,000 that the shipped network's chain ran
+        // (runs/all-3 to all-5), and ε falls per decision, not per episode, so its first
+        // 4000 episodes are the same run and give the same network (docs/REPRODUCTION.md §3,
+        // session 17).
         stage(
             "cooperative-base",
             &["driving-2"],
@@ -270,7 +279,7 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
                 format!(
                     "--seed 1 --driver {} {coop_flags} --episodes {}",
                     p("driving-2", "driving.safetensors"),
-                    n(10_000, 4)
+                    n(4000, 4)
                 ),
                 shrink_selection,
             ),
@@ -577,6 +586,7 @@ fn run_stage(
         }
         Task::Average(args) => Some(one_shot(average_networks(args)?, &args.out)),
         Task::Select(args) => Some(one_shot(select_driver(args)?, &args.out)),
+        Task::Table(args) => Some(one_shot(table_row(args)?.line(), &args.out)),
     };
     if let Some(r) = &r {
         write_atomic(&dir.join(STAGE_FILE), &serde_json::to_vec_pretty(r)?)?;
