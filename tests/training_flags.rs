@@ -322,3 +322,69 @@ fn select_driver_copies_the_candidate_with_fewest_failures() {
     }
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+/// `train_all` runs cooperative-base for 4000 episodes where the shipped chain ran 10,000, on the
+/// ground that a shorter run is the longer one's prefix (ε falls per decision, nothing depends
+/// on `--episodes`): the same episodes, the same evaluations, the same networks along the way.
+#[test]
+fn a_shorter_run_is_the_longer_runs_prefix() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-prefix-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let run = |episodes: &str| {
+        let out = tmp.join(format!("episodes-{episodes}"));
+        let args = SelectionArgs::parse_from([
+            "train_selection",
+            "--herders",
+            "2",
+            "--episodes",
+            episodes,
+            "--horizon",
+            "300",
+            "--nw",
+            "20",
+            "--learning-starts",
+            "10",
+            "--batch-size",
+            "8",
+            "--eval-every",
+            "2",
+            "--eval-episodes",
+            "3",
+            "--save-every-eval",
+            "--name",
+            "cooperative",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+        train_selection(&args, driver).unwrap();
+        let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+        // Every column but the last (wall-clock seconds).
+        let rows: Vec<String> = csv
+            .lines()
+            .map(|l| l.rsplit_once(',').map_or(l, |(head, _)| head).to_string())
+            .collect();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+        (out, rows, json["evaluations"].clone())
+    };
+    let (short, short_rows, short_evals) = run("4");
+    let (long, long_rows, long_evals) = run("8");
+    assert_eq!(short_rows.len(), 5, "a header and 4 episodes");
+    assert_eq!(short_rows[..], long_rows[..5], "the same first 4 episodes");
+    assert_eq!(long_evals.as_array().map(|a| a.len()), Some(4));
+    assert_eq!(
+        short_evals.as_array().unwrap()[..],
+        long_evals.as_array().unwrap()[..2],
+        "the same first two evaluations"
+    );
+    for ep in [2, 4] {
+        let f = format!("cooperative-ep{ep}.safetensors");
+        assert_eq!(
+            std::fs::read(short.join(&f)).unwrap(),
+            std::fs::read(long.join(&f)).unwrap(),
+            "the same network after {ep} episodes"
+        );
+    }
+    std::fs::remove_dir_all(&tmp).ok();
+}
