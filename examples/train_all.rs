@@ -129,8 +129,8 @@ fn run() -> Result<()> {
         None
     };
     let spec_path = args.out.join(TABLE_SPEC);
-    let (stages, spec) = match planned {
-        Some(stages) => {
+    let stages = match planned {
+        Some(mut stages) => {
             if args.recipe.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -148,7 +148,11 @@ fn run() -> Result<()> {
                 // (A plan saved before the spec was: the paper's model, 5 targets.)
                 Err(_) => TableSpec::default(),
             };
-            (stages, spec)
+            // A plan saved before the Table was a part of it gets the flags' Table.
+            if args.table_episodes > 0 && !stages.iter().any(table::is_table_stage) {
+                stages.extend(table_of(&args, &spec));
+            }
+            stages
         }
         None => {
             let mut pass = recipe::Passthrough {
@@ -175,14 +179,9 @@ fn run() -> Result<()> {
             // (A run started before plans were saved resumes from the flags given again.)
             recipe::save_plan(&args.out, &stages)?;
             write_atomic(&spec_path, &serde_json::to_vec_pretty(&spec)?)?;
-            (stages, spec)
+            stages
         }
     };
-    // A plan saved before the Table was a part of it gets the flags' Table.
-    let mut stages = stages;
-    if resume && args.table_episodes > 0 && !stages.iter().any(table::is_table_stage) {
-        stages.extend(table_of(&args, &spec));
-    }
     let reports = recipe::run(&stages, &args.out, args.jobs, resume, &stop)?;
     if reports.iter().any(Option::is_none) {
         println!(

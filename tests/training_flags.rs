@@ -185,39 +185,52 @@ fn a_heuristic_behaviour_acts_instead_of_the_network() {
     std::fs::remove_dir_all(&tmp).ok();
 }
 
+/// A few 2-herder episodes of the selection trainer with a random driver, a greedy evaluation
+/// every 2 episodes (`eval_episodes` each), and `extra` flags.
+fn tiny_two_herder_run(
+    out: &std::path::Path,
+    episodes: &str,
+    eval_episodes: &str,
+    extra: &[&str],
+) -> shepherd_rl::training::SelectionRun {
+    let mut argv = vec![
+        "train_selection",
+        "--herders",
+        "2",
+        "--episodes",
+        episodes,
+        "--horizon",
+        "300",
+        "--nw",
+        "20",
+        "--learning-starts",
+        "10",
+        "--batch-size",
+        "8",
+        "--eval-every",
+        "2",
+        "--eval-episodes",
+        eval_episodes,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    argv.extend_from_slice(extra);
+    let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+    train_selection(&SelectionArgs::parse_from(argv), driver).unwrap()
+}
+
 #[test]
 fn greedy_evaluations_in_lockstep_or_on_two_threads_give_the_same_run() {
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-evlanes-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
     let run = |lanes: &str, threads: &str| {
         let out = tmp.join(format!("lanes-{lanes}-threads-{threads}"));
-        let args = SelectionArgs::parse_from([
-            "train_selection",
-            "--herders",
-            "2",
-            "--episodes",
+        let r = tiny_two_herder_run(
+            &out,
             "4",
-            "--horizon",
-            "300",
-            "--nw",
-            "20",
-            "--learning-starts",
-            "10",
-            "--batch-size",
-            "8",
-            "--eval-every",
-            "2",
-            "--eval-episodes",
             "5",
-            "--eval-lanes",
-            lanes,
-            "--eval-threads",
-            threads,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
-        let r = train_selection(&args, driver).unwrap();
+            &["--eval-lanes", lanes, "--eval-threads", threads],
+        );
         let net = std::fs::read(&r.files[0]).unwrap();
         let json: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
@@ -332,32 +345,12 @@ fn a_shorter_run_is_the_longer_runs_prefix() {
     std::fs::remove_dir_all(&tmp).ok();
     let run = |episodes: &str| {
         let out = tmp.join(format!("episodes-{episodes}"));
-        let args = SelectionArgs::parse_from([
-            "train_selection",
-            "--herders",
-            "2",
-            "--episodes",
+        tiny_two_herder_run(
+            &out,
             episodes,
-            "--horizon",
-            "300",
-            "--nw",
-            "20",
-            "--learning-starts",
-            "10",
-            "--batch-size",
-            "8",
-            "--eval-every",
-            "2",
-            "--eval-episodes",
             "3",
-            "--save-every-eval",
-            "--name",
-            "cooperative",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
-        train_selection(&args, driver).unwrap();
+            &["--save-every-eval", "--name", "cooperative"],
+        );
         let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
         // Every column but the last (wall-clock seconds).
         let rows: Vec<String> = csv

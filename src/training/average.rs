@@ -10,7 +10,7 @@ use clap::Parser;
 use serde::Deserialize;
 use serde::Serialize;
 
-use super::safetensors_bytes;
+use super::{read_json, safetensors_bytes};
 use crate::dqn::checkpoint::write_atomic;
 use crate::env::plain_mlp::PlainMlp;
 use crate::provenance::Provenance;
@@ -45,12 +45,6 @@ struct Input {
     sidecar: Option<PathBuf>,
 }
 
-/// A JSON file, with its path in the error.
-fn read_json(path: &Path) -> Result<serde_json::Value> {
-    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
-}
-
 /// `run.json` in the network's folder, else `<stem>.json` beside it.
 fn sidecar_of(path: &Path) -> Option<PathBuf> {
     [path.with_file_name("run.json"), path.with_extension("json")]
@@ -83,7 +77,7 @@ pub fn average_networks(args: &AverageArgs) -> Result<String> {
         );
         let sidecar = sidecar_of(p);
         if let Some(c) = sidecar.as_ref().filter(|c| !sidecars.contains_key(*c)) {
-            sidecars.insert(c.clone(), read_json(c)?);
+            sidecars.insert(c.clone(), read_json::<serde_json::Value>(c)?);
         }
         inputs.push(Input {
             path: p.clone(),
@@ -92,7 +86,7 @@ pub fn average_networks(args: &AverageArgs) -> Result<String> {
         });
     }
     for c in &args.lineage {
-        sidecars.insert(c.clone(), read_json(c)?);
+        sidecars.insert(c.clone(), read_json::<serde_json::Value>(c)?);
     }
     let mean = PlainMlp::average(&nets)?;
     let weights = safetensors_bytes(&mean)?;

@@ -30,6 +30,13 @@ pub mod recipe;
 pub mod select;
 pub mod table;
 
+/// A JSON file, with its path in the error.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    use anyhow::Context as _;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
+}
+
 /// Command-line knobs of the selection trainers; defaults are the paper's 1h5t column.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
 #[command(args_override_self = true)]

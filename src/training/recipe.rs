@@ -14,7 +14,6 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Parser;
 use serde::{Deserialize, Serialize};
 
@@ -469,10 +468,7 @@ pub fn load_plan(out: &Path) -> anyhow::Result<Option<Vec<Stage>>> {
     if !p.exists() {
         return Ok(None);
     }
-    let bytes = fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
-    Ok(Some(
-        serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", p.display()))?,
-    ))
+    Ok(Some(super::read_json(&p)?))
 }
 
 /// What `<out>/<stage>/stage.json` records once a stage has finished.
@@ -617,8 +613,7 @@ pub fn run(
         for s in stages {
             let f = out.join(&s.name).join(STAGE_FILE);
             if f.exists() {
-                let r: StageReport = serde_json::from_slice(&fs::read(&f)?)
-                    .with_context(|| format!("parsing {}", f.display()))?;
+                let r: StageReport = super::read_json(&f)?;
                 eprintln!("train_all: {} finished before, skipped", s.name);
                 reports.insert(s.name.clone(), r);
             }

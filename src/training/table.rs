@@ -280,8 +280,7 @@ pub fn table_row(args: &TableRowArgs) -> Result<TableRow> {
 
 /// Reads a row [`table_row`] wrote.
 pub fn read_row(path: &Path) -> Result<TableRow> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
+    super::read_json(path)
 }
 
 #[cfg(test)]
