@@ -65,9 +65,10 @@ struct Args {
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
-    /// Validation episodes per Table row and seed (0: no Table).
-    #[arg(long, default_value_t = 1000)]
-    table_episodes: u64,
+    /// Validation episodes per Table row and seed (0: no Table) [default: 1000; 10 with --quick,
+    /// whose useless networks would run every episode to the horizon].
+    #[arg(long)]
+    table_episodes: Option<u64>,
     /// Validation seeds of the Table.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     table_seeds: Vec<u64>,
@@ -98,11 +99,17 @@ fn table_of(args: &Args, spec: &TableSpec) -> Vec<recipe::Stage> {
     table::table_stages(
         &args.out,
         &args.table_seeds,
-        args.table_episodes,
+        table_episodes(args),
         args.threads,
         spec.targets,
         &spec.model,
     )
+}
+
+/// `--table-episodes`, or its default: 1000, or 10 for a `--quick` plumbing check.
+fn table_episodes(args: &Args) -> u64 {
+    args.table_episodes
+        .unwrap_or(if args.quick { 10 } else { 1000 })
 }
 
 fn main() {
@@ -149,7 +156,7 @@ fn run() -> Result<()> {
                 Err(_) => TableSpec::default(),
             };
             // A plan saved before the Table was a part of it gets the flags' Table.
-            if args.table_episodes > 0 && !stages.iter().any(table::is_table_stage) {
+            if table_episodes(&args) > 0 && !stages.iter().any(table::is_table_stage) {
                 stages.extend(table_of(&args, &spec));
             }
             stages
@@ -173,7 +180,7 @@ fn run() -> Result<()> {
             };
             // The model is checked before any stage starts.
             spec.model.apply(ModelParams::default())?;
-            if args.table_episodes > 0 {
+            if table_episodes(&args) > 0 {
                 stages.extend(table_of(&args, &spec));
             }
             // (A run started before plans were saved resumes from the flags given again.)
