@@ -88,10 +88,9 @@ fn executable() -> Option<Executable> {
 
 /// The git commit of the current directory's repository (`unknown` outside one).
 pub fn git_commit() -> String {
-    let run = git;
-    match run(&["rev-parse", "HEAD"]) {
+    match git(&["rev-parse", "HEAD"]) {
         Some(c) => {
-            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
                 .is_some_and(|s| !s.is_empty());
             if dirty { format!("{c}-dirty") } else { c }
         }
