@@ -193,10 +193,21 @@ fn tiny_two_herder_run(
     eval_episodes: &str,
     extra: &[&str],
 ) -> shepherd_rl::training::SelectionRun {
+    tiny_selection_run("2", out, episodes, eval_episodes, extra)
+}
+
+/// [`tiny_two_herder_run`] with `herders` herders (1: the 1h5t selection stage's trainer).
+fn tiny_selection_run(
+    herders: &str,
+    out: &std::path::Path,
+    episodes: &str,
+    eval_episodes: &str,
+    extra: &[&str],
+) -> shepherd_rl::training::SelectionRun {
     let mut argv = vec![
         "train_selection",
         "--herders",
-        "2",
+        herders,
         "--episodes",
         episodes,
         "--horizon",
@@ -336,16 +347,27 @@ fn select_driver_copies_the_candidate_with_fewest_failures() {
     std::fs::remove_dir_all(&tmp).ok();
 }
 
-/// `train_all` runs cooperative-base for 4000 episodes where the shipped chain ran 10,000, on the
-/// ground that a shorter run is the longer one's prefix (ε falls per decision, nothing depends
-/// on `--episodes`): the same episodes, the same evaluations, the same networks along the way.
+/// `train_all` runs cooperative-base for 4000 episodes where the shipped chain ran 10,000, and
+/// the 1h5t selection stage for 15,000 where it ran 20,000, on the ground that a shorter run is
+/// the longer one's prefix (ε falls per decision, nothing depends on `--episodes`): the same
+/// episodes, the same evaluations, the same networks along the way, with one herder and two.
 #[test]
 fn a_shorter_run_is_the_longer_runs_prefix() {
-    let tmp = std::env::temp_dir().join(format!("shepherd-rl-prefix-{}", std::process::id()));
+    for herders in ["1", "2"] {
+        shorter_run_is_prefix(herders);
+    }
+}
+
+fn shorter_run_is_prefix(herders: &str) {
+    let tmp = std::env::temp_dir().join(format!(
+        "shepherd-rl-prefix-{}-{herders}",
+        std::process::id()
+    ));
     std::fs::remove_dir_all(&tmp).ok();
     let run = |episodes: &str| {
         let out = tmp.join(format!("episodes-{episodes}"));
-        tiny_two_herder_run(
+        tiny_selection_run(
+            herders,
             &out,
             episodes,
             "3",

@@ -249,7 +249,10 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
         )?,
         // The 1h5t selection network, with the stage-2 driver. The recipe's longest stage: its
         // greedy evaluations take both cores (the same results as one), so it gains on the
-        // cooperative chain beside it, which has time to spare.
+        // cooperative chain beside it, which has time to spare. 15,000 episodes (the paper's E
+        // and the shipped chain's run: 20,000): that run's best evaluation was at episode
+        // 14,600 (runs/all-3 to all-6), and ε falls per decision, so its first 15,000 episodes
+        // are the same run and give the same network (docs/REPRODUCTION.md §3, session 19).
         stage(
             "selection",
             &["driving-2"],
@@ -258,7 +261,7 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
                 format!(
                     "--seed 0 --driver {} {coop_flags} --eval-threads 2 --episodes {}",
                     p("driving-2", "driving.safetensors"),
-                    n(20_000, 4)
+                    n(15_000, 4)
                 ),
                 shrink_selection,
             ),
