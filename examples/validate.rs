@@ -15,16 +15,17 @@
 //!   sensed target (the default for 1h1t); a file's n̂ is read from its shape (2(n̂ + m̂) inputs, m̂ outputs).
 //! - `--episodes N` (1000), `--seed S`, `--robust`, `--nw N` (1), `--horizon N_h`, `--ic radius|area`,
 //!   `--threads N`.
-//! - `--json PATH`, `--csv PATH`, `--failures PATH` (the failed episodes' trajectories),
+//! - `--json PATH`, `--csv PATH` (one row per episode, with its target switches: how often the
+//!   herders changed target, the chattering of `n_w = 1`), `--failures PATH` (the failed episodes' trajectories),
 //!   `--outside-csv PATH` (targets outside the goal every 100 steps, per episode); a progress bar on stderr and a one-line summary on stdout.
 //! - `--require-success X`, `--require-tau MIN,MAX` and `--require-cm X` turn the run into a check (exit code 3 if missed).
-use std::fs;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, FirstVisible, HysteresisSelector, MlpDriver, MlpSelector, Scenario, Sensing,
@@ -420,22 +421,23 @@ fn run() -> Result<()> {
         out.wall_s
     );
     if let Some(p) = &args.json {
-        fs::write(p, serde_json::to_string_pretty(&out)?)
+        write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &args.csv {
-        let mut s = String::from("episode,success,settling_time,cm,steps\n");
+        let mut s = String::from("episode,success,settling_time,cm,steps,target_switches\n");
         for r in &summary.records {
             s += &format!(
-                "{},{},{},{},{}\n",
+                "{},{},{},{},{},{}\n",
                 r.episode,
                 r.success as u8,
                 r.settling_time.map_or(String::new(), |t| t.to_string()),
                 r.cm.map_or(String::new(), |c| format!("{c:.4}")),
-                r.steps
+                r.steps,
+                r.target_switches
             );
         }
-        fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+        write_atomic(p, s.as_bytes()).with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &args.outside_csv {
         let rho_g = cfg.model.rho_g;
@@ -460,11 +462,11 @@ fn run() -> Result<()> {
                 ));
             }
         }
-        fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+        write_atomic(p, s.as_bytes()).with_context(|| format!("writing {}", p.display()))?;
     }
     if let Some(p) = &args.failures {
         let failures: Vec<_> = summary.records.iter().filter(|r| !r.success).collect();
-        fs::write(p, serde_json::to_string(&failures)?)
+        write_atomic(p, serde_json::to_string(&failures)?.as_bytes())
             .with_context(|| format!("writing {}", p.display()))?;
     }
     let mut failed = Vec::new();

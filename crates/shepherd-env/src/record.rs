@@ -52,6 +52,13 @@ pub struct EpisodeRecord {
     pub steps: u64,
     /// Sum of the rewards.
     pub cumulative_reward: f64,
+    /// Target switches, summed over the herders: the steps at which a herder pursued another
+    /// target than at its previous step with a target (keeping the same one, or pursuing none,
+    /// is not a switch). With `n_w = 1` a herder that alternates between two targets switches
+    /// almost every step: the chattering that stalls a push. Records written before this field
+    /// existed read as 0.
+    #[serde(default)]
+    pub target_switches: u64,
     /// Decimated trajectory, when asked for.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Trajectory>,

@@ -111,6 +111,9 @@ pub struct ShepherdingEnv<D> {
     settle: SettlingTracker,
     cm: CooperationTracker,
     choices: Vec<Option<usize>>,
+    /// Each herder's target at its last step with one (for [`EpisodeRecord::target_switches`]).
+    last_targets: Vec<Option<usize>>,
+    target_switches: u64,
     controls: Vec<Vec2>,
     obs: Vec<Vec<f32>>,
     visible_targets: Vec<Vec<usize>>,
@@ -140,6 +143,8 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             settle: SettlingTracker::new(cfg.settle_steps, cfg.horizon),
             cm: CooperationTracker::default(),
             choices: vec![None; n],
+            last_targets: vec![None; n],
+            target_switches: 0,
             controls: vec![Vec2::zeros(); n],
             obs: vec![Vec::with_capacity(cfg.observation_len()); n],
             visible_targets: vec![Vec::new(); n],
@@ -239,6 +244,8 @@ impl<D: DrivingController> ShepherdingEnv<D> {
         self.settle
             .observe(0, self.state.all_targets_in_goal(self.sim.params().rho_g));
         self.cm = CooperationTracker::default();
+        self.last_targets.fill(None);
+        self.target_switches = 0;
         self.cumulative_reward = 0.0;
         self.needs_reset = false;
         if let Some(t) = &mut self.trajectory {
@@ -477,6 +484,14 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             .step(&mut self.state, &self.controls, &mut self.rng)?;
         self.k += 1;
         self.cm.observe(choices);
+        for (last, c) in self.last_targets.iter_mut().zip(choices) {
+            if let Some(c) = *c {
+                if last.is_some_and(|l| l != c) {
+                    self.target_switches += 1;
+                }
+                *last = Some(c);
+            }
+        }
         self.settle
             .observe(self.k, self.state.all_targets_in_goal(params.rho_g));
         let r = selection_reward(&self.state.targets, params.rho_g, self.cfg.k5);
@@ -540,6 +555,7 @@ impl<D: DrivingController> ShepherdingEnv<D> {
             cm: info.cm,
             steps: self.k,
             cumulative_reward: self.cumulative_reward,
+            target_switches: self.target_switches,
             trajectory: self.trajectory.as_mut().map(|t| {
                 let every = t.every;
                 std::mem::replace(t, Trajectory::new(every))

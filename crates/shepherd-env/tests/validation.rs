@@ -298,6 +298,7 @@ fn rec(episode: u64, tau: Option<u64>, cm: Option<f64>, steps: u64) -> EpisodeRe
         cm,
         steps,
         cumulative_reward: -1.0,
+        target_switches: 0,
         trajectory: None,
     }
 }
@@ -456,5 +457,42 @@ fn absurd_sizes_are_refused() {
     ] {
         let e = c.validate().unwrap_err();
         assert!(e.to_string().contains(field), "{e}");
+    }
+}
+
+/// Herder 0 takes target `k mod 2` at step `k` (after `idle_first` steps of none), herder 1
+/// always target 2.
+struct Alternating {
+    k: u64,
+    idle_first: u64,
+}
+impl TargetSelector for Alternating {
+    fn select(&mut self, _view: &HerderView<'_>) -> Option<usize> {
+        unreachable!("select_all is overridden")
+    }
+    fn select_all(&mut self, _views: &[HerderView<'_>], out: &mut [Option<usize>]) {
+        out[0] = (self.k >= self.idle_first).then_some((self.k % 2) as usize);
+        out[1] = Some(2);
+        self.k += 1;
+    }
+}
+
+/// `target_switches` counts the steps at which a herder's target changes: a herder that
+/// alternates switches at every step but its first with a target, one that keeps its target
+/// never, steps with no target are not switches, and a reset starts the count again.
+#[test]
+fn target_switches_count_changes_of_target() {
+    let cfg = EnvConfig {
+        horizon: 40,
+        ..cfg()
+    };
+    let mut env = ShepherdingEnv::new(cfg, Behind).unwrap();
+    for (idle_first, switches) in [(0, 39), (10, 29), (40, 0)] {
+        env.reset(7).unwrap();
+        let r = env
+            .run_episode(&mut Alternating { k: 0, idle_first }, 0)
+            .unwrap();
+        assert_eq!(r.steps, 40);
+        assert_eq!(r.target_switches, switches, "idle for {idle_first} steps");
     }
 }
