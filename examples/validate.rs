@@ -168,6 +168,9 @@ struct Summary {
     settling_time_std: f64,
     cm: Option<f64>,
     mean_steps: f64,
+    /// Target switches per 1000 herder-steps over all episodes (`EpisodeRecord::target_switches`
+    /// summed, over herders × steps summed): how much the herders chatter.
+    switches_per_1000_herder_steps: f64,
     wall_s: f64,
     command: String,
     commit: String,
@@ -396,6 +399,11 @@ fn run() -> Result<()> {
         settling_time_std: summary.settling_time_std,
         cm: summary.cm,
         mean_steps: summary.mean_steps,
+        switches_per_1000_herder_steps: {
+            let switches: u64 = summary.records.iter().map(|r| r.target_switches).sum();
+            let steps: u64 = summary.records.iter().map(|r| r.steps).sum();
+            1000.0 * switches as f64 / (steps as f64 * cfg.herders as f64)
+        },
         wall_s: summary.wall_s,
         command: provenance.command,
         commit: provenance.commit,
