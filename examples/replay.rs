@@ -373,11 +373,12 @@ fn run() -> Result<()> {
         seed
     );
     println!(
-        "{title}: {} in {} steps, tau* {}, CM {}; {} frames every {} steps (recorded in {:.1} s)",
+        "{title}: {} in {} steps, tau* {}, CM {}, {} target switches; {} frames every {} steps (recorded in {:.1} s)",
         if r.success { "success" } else { "failure" },
         r.steps,
         r.settling_time.map_or("-".into(), |t| t.to_string()),
         r.cm.map_or("-".into(), |c| format!("{c:.3}")),
+        r.target_switches,
         rec.steps.len(),
         every,
         record_s
