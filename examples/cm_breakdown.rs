@@ -10,13 +10,13 @@
 //! prints, for each number of targets outside the goal (0–5), the share of steps spent there and
 //! CM over those steps (the share in which the two herders chase different targets); then the
 //! same by herder–herder distance. `--json PATH` writes both tables.
-use std::fs;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use serde::Serialize;
+use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::{
     HerderView, MlpDriver, MlpSelector, Scenario, TargetSelector, ValidationConfig,
     plain_mlp::PlainMlp, validate,
@@ -197,7 +197,7 @@ fn run() -> Result<()> {
         lo = *e;
     }
     if let Some(p) = &args.json {
-        fs::write(p, serde_json::to_string_pretty(&t)?)
+        write_atomic(p, serde_json::to_string_pretty(&t)?.as_bytes())
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())

@@ -28,6 +28,7 @@ use anyhow::Result;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use shepherd_rl::dqn::checkpoint::write_atomic;
 use shepherd_rl::env::plain_mlp::PlainMlp;
 use shepherd_rl::env::{
     DrivingController, EnvConfig, FirstVisible, MlpDriver, MlpSelector, Scenario, Sensing,
@@ -529,10 +530,10 @@ fn run() -> Result<()> {
         );
     }
     println!("{md}");
-    fs::write(args.out.join("table.md"), &md)?;
-    fs::write(
-        args.out.join("table.json"),
-        serde_json::to_string_pretty(&rows)?,
+    write_atomic(&args.out.join("table.md"), md.as_bytes())?;
+    write_atomic(
+        &args.out.join("table.json"),
+        serde_json::to_string_pretty(&rows)?.as_bytes(),
     )?;
     Ok(())
 }

@@ -420,7 +420,7 @@ impl<'a> Replay<'a> {
 
     /// Writes [`html`](Self::html) to `path`.
     pub fn write_html(&self, path: &Path, title: &str) -> Result<()> {
-        std::fs::write(path, self.html(title))
+        crate::dqn::checkpoint::write_atomic(path, self.html(title).as_bytes())
             .with_context(|| format!("writing {}", path.display()))
     }
 }
