@@ -17,5 +17,5 @@
 //! input's folder, or `<input stem>.json` beside it, each once — and wall time); with `--ship-to DIR` both
 //! again as `DIR/<name>.safetensors` + `DIR/<name>.json`.
 fn main() {
-    shepherd_rl::cli::exit_on_error(shepherd_rl::training::average::cli_main());
+    shepherd_rl::cli::main(shepherd_rl::training::average::cli_main);
 }

@@ -125,7 +125,7 @@ fn load(
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

@@ -134,7 +134,7 @@ fn best_eval(evals: &[Eval]) -> Option<&Eval> {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

@@ -110,7 +110,7 @@ struct RunInfo {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

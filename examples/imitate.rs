@@ -135,7 +135,7 @@ struct RunJson<'a> {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

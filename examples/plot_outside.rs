@@ -37,7 +37,7 @@ struct Args {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 /// Per episode, its (step, outside, mean excess) rows in order.

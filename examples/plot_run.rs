@@ -31,7 +31,7 @@ struct Args {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

@@ -150,7 +150,7 @@ fn load_net(path: &str) -> Result<PlainMlp> {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn config(args: &Args, scenario: Scenario) -> Result<EnvConfig> {

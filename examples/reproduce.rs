@@ -96,7 +96,7 @@ fn net_driver(mlp: &PlainMlp) -> Box<dyn DrivingController> {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

@@ -11,5 +11,5 @@
 //! (`--sigma`, …) are those of `validate`. Writes `<out stem>.json` beside it: every
 //! candidate's evaluation and the chosen one's own sidecar.
 fn main() {
-    shepherd_rl::cli::exit_on_error(shepherd_rl::training::select::cli_main());
+    shepherd_rl::cli::main(shepherd_rl::training::select::cli_main);
 }

@@ -113,7 +113,7 @@ fn table_episodes(args: &Args) -> u64 {
 }
 
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> Result<()> {

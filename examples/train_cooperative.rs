@@ -10,7 +10,7 @@
 //! Same knobs and defaults as `train_selection` (the paper uses the 1h5t column for this
 //! scenario too, with E = 10,000), preset to `--herders 2 --episodes 10000 --name cooperative`.
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> anyhow::Result<()> {

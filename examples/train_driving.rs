@@ -30,5 +30,5 @@
 //! same networks byte for byte. The trainer is the library's
 //! [`shepherd_rl::training::driving`] module; this file is its command line.
 fn main() {
-    shepherd_rl::cli::exit_on_error(shepherd_rl::training::driving::cli_main());
+    shepherd_rl::cli::main(shepherd_rl::training::driving::cli_main);
 }

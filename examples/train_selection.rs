@@ -14,7 +14,7 @@
 //! Writes `selection.safetensors` (+ dqn-core checkpoint files), `run.json`, `episodes.csv`,
 //! `learning_curve.svg/.png` into `--out`.
 fn main() {
-    shepherd_rl::cli::exit_on_error(run());
+    shepherd_rl::cli::main(run);
 }
 
 fn run() -> anyhow::Result<()> {

@@ -1,5 +1,6 @@
 //! How the examples end on an error: one line with the error and its causes, exit code 1, never a
-//! backtrace (whatever `RUST_BACKTRACE` says).
+//! backtrace (whatever `RUST_BACKTRACE` says); and when a reader closes their standard output
+//! early (`… | head`), silently, like any Unix tool ([`main`]).
 
 /// The error and its cause chain as one line: `error: <e>: <cause>: <cause>…`.
 ///
@@ -20,7 +21,44 @@ pub fn error_line(e: &anyhow::Error) -> String {
     line.replace('\n', " ")
 }
 
+/// An example's `main`: restores the default action of `SIGPIPE` (see
+/// [`die_quietly_on_closed_stdout`]), runs `body`, and on an error prints [`error_line`] to
+/// standard error and exits with 1.
+///
+/// ```no_run
+/// fn run() -> anyhow::Result<()> {
+///     println!("a result line");
+///     Ok(())
+/// }
+/// fn main() {
+///     shepherd_rl::cli::main(run);
+/// }
+/// ```
+pub fn main(body: impl FnOnce() -> anyhow::Result<()>) {
+    die_quietly_on_closed_stdout();
+    exit_on_error(body());
+}
+
+/// Makes a write to a closed pipe end the process silently, as it does for `cat` or `grep`,
+/// instead of panicking with "failed printing to stdout: Broken pipe" (and a backtrace under
+/// `RUST_BACKTRACE`) when a reader such as `head` stops early.
+///
+/// The Rust runtime ignores `SIGPIPE`, so such a write returns `EPIPE` and `println!` panics;
+/// this restores the signal's default action. On Unix only (elsewhere it does nothing). The
+/// process then exits by the signal (status 141 in a shell) at the write that finds the pipe
+/// closed. The files the examples write are unaffected: each is written to a temporary file and
+/// renamed, so a run that ends this way leaves the last complete file, as after any kill.
+pub fn die_quietly_on_closed_stdout() {
+    #[cfg(unix)]
+    // SAFETY: `signal` with `SIG_DFL` only sets the disposition of SIGPIPE; no handler runs
+    // Rust code. Called at the start of `main`, before any thread that could race on it.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Runs an example's body: on an error prints [`error_line`] to standard error and exits with 1.
+/// [`main`] calls this after [`die_quietly_on_closed_stdout`].
 pub fn exit_on_error(result: anyhow::Result<()>) {
     if let Err(e) = result {
         eprintln!("{}", error_line(&e));

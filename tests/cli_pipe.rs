@@ -1,0 +1,96 @@
+//! The examples end quietly when their standard output is a pipe that the reader has closed
+//! (`validate … | head -1`): no "failed printing to stdout" panic and no backtrace, the process
+//! ends by `SIGPIPE` as `cat` or `grep` would (`shepherd_rl::cli::main`).
+//!
+//! Runs the example binaries that `cargo test` builds beside this test (target/<profile>/examples).
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+/// target/<profile>/examples/<name>, next to this test's own target/<profile>/deps/.
+fn example(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    let profile_dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile>");
+    let path = profile_dir.join("examples").join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: run the whole test suite (`cargo test`, which builds the examples) or \
+         `cargo build --examples` with this profile first",
+        path.display()
+    );
+    path
+}
+
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_an_example_by_sigpipe_without_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    // The reader end is closed before the example starts, so its first line of results meets a
+    // closed pipe whatever the timing.
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = Command::new(example("validate"))
+        .args(["--scenario", "1h1t", "--episodes", "2", "--threads", "1"])
+        .env("RUST_BACKTRACE", "1")
+        .stdout(Stdio::from(writer))
+        .stderr(Stdio::piped())
+        .output()
+        .expect("running validate");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("panicked")
+            && !stderr.contains("Broken pipe")
+            && !stderr.contains("backtrace"),
+        "stderr: {stderr}"
+    );
+    // SIGPIPE is signal 13 on Linux, macOS and the BSDs.
+    assert_eq!(
+        out.status.signal(),
+        Some(13),
+        "status {:?}, stderr: {stderr}",
+        out.status
+    );
+}
+
+#[test]
+fn a_readable_stdout_still_gets_every_line() {
+    let out = Command::new(example("validate"))
+        .args(["--scenario", "1h1t", "--episodes", "2", "--threads", "1"])
+        .output()
+        .expect("running validate");
+    assert!(
+        out.status.success(),
+        "{:?}: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("success"), "stdout: {stdout}");
+}
+
+#[test]
+fn every_example_starts_through_cli_main() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&dir).expect("examples/") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "rs") {
+            let src = std::fs::read_to_string(&path).expect("example source");
+            assert!(
+                src.contains("shepherd_rl::cli::main("),
+                "{}: its main should be `shepherd_rl::cli::main(run)`, so that a closed stdout \
+                 ends it quietly and an error prints one line",
+                path.display()
+            );
+            checked += 1;
+        }
+    }
+    assert!(
+        checked >= 16,
+        "found only {checked} examples in {}",
+        dir.display()
+    );
+}
