@@ -169,6 +169,11 @@ fn run() -> Result<()> {
         || {},
     )?;
     let t = tables.into_inner().expect("workers done");
+    // The file first: a reader that closes stdout early (SIGPIPE) cannot cost it.
+    if let Some(p) = &args.json {
+        write_atomic(p, serde_json::to_string_pretty(&t)?.as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
     println!(
         "{} episodes: success {:.1} %, tau* {}, CM {}",
         s.episodes,
@@ -195,10 +200,6 @@ fn run() -> Result<()> {
     for (e, c) in DIST_EDGES.iter().zip(&t.by_distance) {
         row(format!("herders {lo:.0}–{e:.0} apart"), c);
         lo = *e;
-    }
-    if let Some(p) = &args.json {
-        write_atomic(p, serde_json::to_string_pretty(&t)?.as_bytes())
-            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }

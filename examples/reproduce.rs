@@ -529,12 +529,13 @@ fn run() -> Result<()> {
             r.wall_s.map_or("-".into(), |w| format!("{w:.1}"))
         );
     }
-    println!("{md}");
+    // The files first: a reader that closes stdout early (SIGPIPE) cannot cost them.
     write_atomic(&args.out.join("table.md"), md.as_bytes())?;
     write_atomic(
         &args.out.join("table.json"),
         serde_json::to_string_pretty(&rows)?.as_bytes(),
     )?;
+    println!("{md}");
     Ok(())
 }
 

@@ -207,10 +207,6 @@ fn run() -> Result<()> {
             trained.push(report);
         }
     }
-    for row in &table {
-        println!("{}", row.line());
-    }
-
     // 3. The report.
     #[derive(Serialize)]
     struct Report<'a> {
@@ -232,6 +228,11 @@ fn run() -> Result<()> {
     };
     let path = args.out.join("report.json");
     write_atomic(&path, &serde_json::to_vec_pretty(&report)?)?;
+    // Printed after report.json is written: a reader that closes stdout early (SIGPIPE) cannot
+    // cost it.
+    for row in &table {
+        println!("{}", row.line());
+    }
     println!(
         "train_all: {} stages ({:.0} s of stage time), this invocation {:.0} s; wrote {}",
         trained.len(),

@@ -408,26 +408,6 @@ fn run() -> Result<()> {
         command: provenance.command,
         commit: provenance.commit,
     };
-    println!(
-        "{} driver={} selector={}{} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
-        out.scenario,
-        out.driver,
-        out.selector,
-        if args.engine == "exact" {
-            String::new()
-        } else {
-            format!(" engine={}", args.engine)
-        },
-        out.herders,
-        out.targets,
-        out.episodes,
-        out.seed,
-        100.0 * out.success_rate,
-        shepherd_rl::cli::num(out.settling_time_mean, 0),
-        shepherd_rl::cli::num(out.settling_time_std, 0),
-        out.cm.map_or("–".into(), |c| format!("{c:.3}")),
-        out.wall_s
-    );
     if let Some(p) = &args.json {
         write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())
             .with_context(|| format!("writing {}", p.display()))?;
@@ -477,6 +457,27 @@ fn run() -> Result<()> {
         write_atomic(p, serde_json::to_string(&failures)?.as_bytes())
             .with_context(|| format!("writing {}", p.display()))?;
     }
+    // The result files first: a reader that closes stdout early (SIGPIPE) cannot cost them.
+    println!(
+        "{} driver={} selector={}{} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
+        out.scenario,
+        out.driver,
+        out.selector,
+        if args.engine == "exact" {
+            String::new()
+        } else {
+            format!(" engine={}", args.engine)
+        },
+        out.herders,
+        out.targets,
+        out.episodes,
+        out.seed,
+        100.0 * out.success_rate,
+        shepherd_rl::cli::num(out.settling_time_mean, 0),
+        shepherd_rl::cli::num(out.settling_time_std, 0),
+        out.cm.map_or("–".into(), |c| format!("{c:.3}")),
+        out.wall_s
+    );
     let mut failed = Vec::new();
     if let Some(min) = args.require_success
         && (out.success_rate.is_nan() || out.success_rate < min)

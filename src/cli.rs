@@ -46,8 +46,9 @@ pub fn main(body: impl FnOnce() -> anyhow::Result<()>) {
 /// The Rust runtime ignores `SIGPIPE`, so such a write returns `EPIPE` and `println!` panics;
 /// this restores the signal's default action. On Unix only (elsewhere it does nothing). The
 /// process then exits by the signal (status 141 in a shell) at the write that finds the pipe
-/// closed. The files the examples write are unaffected: each is written to a temporary file and
-/// renamed, so a run that ends this way leaves the last complete file, as after any kill.
+/// closed, and what it had not yet done is not done: the examples write their result files
+/// before printing their results for that reason. Each file is written to a temporary file and
+/// renamed, so a run that ends this way, like any kill, never leaves a partial one.
 pub fn die_quietly_on_closed_stdout() {
     #[cfg(unix)]
     // SAFETY: `signal` with `SIG_DFL` only sets the disposition of SIGPIPE; no handler runs

@@ -32,8 +32,20 @@ fn a_closed_stdout_ends_an_example_by_sigpipe_without_a_panic() {
     // closed pipe whatever the timing.
     let (reader, writer) = std::io::pipe().expect("pipe");
     drop(reader);
+    let json =
+        std::env::temp_dir().join(format!("shepherd-rl-cli-pipe-{}.json", std::process::id()));
+    std::fs::remove_file(&json).ok();
     let out = Command::new(example("validate"))
-        .args(["--scenario", "1h1t", "--episodes", "2", "--threads", "1"])
+        .args([
+            "--scenario",
+            "1h1t",
+            "--episodes",
+            "2",
+            "--threads",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
         .env("RUST_BACKTRACE", "1")
         .stdout(Stdio::from(writer))
         .stderr(Stdio::piped())
@@ -46,6 +58,10 @@ fn a_closed_stdout_ends_an_example_by_sigpipe_without_a_panic() {
             && !stderr.contains("backtrace"),
         "stderr: {stderr}"
     );
+    // The result file is written before the summary line meets the closed pipe.
+    let written = std::fs::read_to_string(&json).expect("validate --json written before printing");
+    std::fs::remove_file(&json).ok();
+    assert!(written.contains("\"success_rate\""), "{written}");
     // SIGPIPE is signal 13 on Linux, macOS and the BSDs.
     assert_eq!(
         out.status.signal(),
