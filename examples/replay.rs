@@ -372,7 +372,9 @@ fn run() -> Result<()> {
         episode,
         seed
     );
-    println!(
+    // Printed after the files are written: a reader that closes stdout early (`| head -1`,
+    // SIGPIPE) cannot cost them.
+    let mut lines = vec![format!(
         "{title}: {} in {} steps, tau* {}, CM {}, {} target switches; {} frames every {} steps (recorded in {:.1} s)",
         if r.success { "success" } else { "failure" },
         r.steps,
@@ -382,7 +384,7 @@ fn run() -> Result<()> {
         rec.steps.len(),
         every,
         record_s
-    );
+    )];
     let extent = match args.extent {
         Some(e) if !(e.is_finite() && e > 0.0) => bail!("--extent must be positive, got {e}"),
         Some(e) => e,
@@ -399,7 +401,11 @@ fn run() -> Result<()> {
         replay.subtitle = std::env::args().collect::<Vec<_>>().join(" ");
         replay.write_html(path, &title)?;
         let bytes = std::fs::metadata(path)?.len();
-        println!("wrote {} ({:.2} MB)", path.display(), bytes as f64 / 1e6);
+        lines.push(format!(
+            "wrote {} ({:.2} MB)",
+            path.display(),
+            bytes as f64 / 1e6
+        ));
     }
     if let Some(path) = &args.gif {
         let gif_every = match args.gif_every {
@@ -424,12 +430,15 @@ fn run() -> Result<()> {
             },
         )?;
         let bytes = std::fs::metadata(path)?.len();
-        println!(
+        lines.push(format!(
             "wrote {} ({frames} frames every {gif_every} steps, {:.2} MB, {:.1} s)",
             path.display(),
             bytes as f64 / 1e6,
             started.elapsed().as_secs_f64()
-        );
+        ));
+    }
+    for line in lines {
+        println!("{line}");
     }
     Ok(())
 }
