@@ -163,8 +163,8 @@ fn run() -> Result<()> {
             .out
             .join(format!("shard-{}-of-{}.json", shard.k, shard.of));
         write_json(&path, &result)?;
-        println!("wrote {}", path.display());
         if shard.of > 1 {
+            println!("wrote {}", path.display());
             println!(
                 "shard {}/{} done in {:.1} s; merge with --merge {}/shard-*-of-{}.json",
                 shard.k,
@@ -204,12 +204,14 @@ fn run() -> Result<()> {
             threads: args.threads,
         },
     )?;
-    print_table(&charts);
     if !args.no_figures {
         figures(&charts, &args.out)?;
     }
+    // Printed after every file is written: a reader that closes stdout early (SIGPIPE) cannot
+    // cost one.
+    print_table(&charts);
     println!(
-        "wrote {}/herdability.json, .csv, min_herders.csv in {:.1} s",
+        "wrote {}/herdability.json, .csv, min_herders.csv, run.json in {:.1} s",
         args.out.display(),
         start.elapsed().as_secs_f64()
     );

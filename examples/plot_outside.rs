@@ -71,6 +71,7 @@ fn run() -> Result<()> {
     let args = Args::parse();
     let colours = [BLUE, ORANGE, MAGENTA, BLACK];
     let mut fig = Figure::new(&args.title, "Step", "Targets outside the goal");
+    let mut summaries = Vec::new();
     for (k, input) in args.inputs.iter().enumerate() {
         let Some((label, path)) = input.split_once('=') else {
             bail!("input {input:?} is not LABEL=PATH");
@@ -119,7 +120,7 @@ fn run() -> Result<()> {
                 h => format!("{:.0} ({h} episodes)", hits.iter().sum::<f64>() / h as f64),
             }
         };
-        println!(
+        summaries.push(format!(
             "{label}: {} episodes; mean step with at most 80 / 50 / 20 / 5 / 0 targets outside: {} / {} / {} / {} / {}; mean Σ excess over the episode {excess:.3e}",
             eps.len(),
             first_at(80.0),
@@ -127,10 +128,16 @@ fn run() -> Result<()> {
             first_at(20.0),
             first_at(5.0),
             first_at(0.0)
-        );
+        ));
         fig = fig.with(Series::line(label, pts, colours[k % colours.len()]));
     }
-    for f in fig.save(&args.out)? {
+    let files = fig.save(&args.out)?;
+    // Printed after the figure is written: a reader that closes stdout early (SIGPIPE) cannot
+    // cost it.
+    for line in summaries {
+        println!("{line}");
+    }
+    for f in files {
         println!("{}", f.display());
     }
     Ok(())

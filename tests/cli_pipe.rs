@@ -1,6 +1,8 @@
 //! The examples end quietly when their standard output is a pipe that the reader has closed
 //! (`validate … | head -1`): no "failed printing to stdout" panic and no backtrace, the process
-//! ends by `SIGPIPE` as `cat` or `grep` would (`shepherd_rl::cli::main`).
+//! ends by `SIGPIPE` as `cat` or `grep` would (`shepherd_rl::cli::main`); and since that ends
+//! the process at its first line, the examples write their files before printing their results
+//! (checked here for validate, herdability and plot_outside).
 //!
 //! Runs the example binaries that `cargo test` builds beside this test (target/<profile>/examples).
 
@@ -109,4 +111,107 @@ fn every_example_starts_through_cli_main() {
         "found only {checked} examples in {}",
         dir.display()
     );
+}
+
+/// Runs `cmd` with its stdout a pipe whose reader end is already closed; asserts that it ended
+/// by SIGPIPE, without a panic or a backtrace.
+#[cfg(unix)]
+fn run_with_closed_stdout(mut cmd: Command) {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let out = cmd
+        .env("RUST_BACKTRACE", "1")
+        .stdout(Stdio::from(writer))
+        .stderr(Stdio::piped())
+        .output()
+        .expect("running the example");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("backtrace"),
+        "stderr: {stderr}"
+    );
+    assert_eq!(
+        out.status.signal(),
+        Some(13),
+        "status {:?}, stderr: {stderr}",
+        out.status
+    );
+}
+
+/// A fresh, empty directory under the system's temporary directory.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("shepherd-rl-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).expect("scratch directory");
+    dir
+}
+
+#[cfg(unix)]
+#[test]
+fn herdability_writes_every_file_before_printing() {
+    let out = scratch("cli-pipe-herdability");
+    let mut cmd = Command::new(example("herdability"));
+    cmd.args([
+        "--policies",
+        "p2p",
+        "--herders",
+        "1",
+        "--targets",
+        "1",
+        "--episodes",
+        "1",
+        "--horizon",
+        "300",
+        "--threads",
+        "1",
+        "--out",
+    ])
+    .arg(&out);
+    run_with_closed_stdout(cmd);
+    let mut expected = vec![
+        "shard-1-of-1.json",
+        "herdability.json",
+        "herdability.csv",
+        "min_herders.csv",
+        "run.json",
+    ];
+    if shepherd_rl::plot::font_registered() {
+        expected.extend(["success_p2p.svg", "tau_p2p.png", "min_herders.svg"]);
+    }
+    for f in expected {
+        assert!(
+            out.join(f).is_file(),
+            "{f} not written under a closed stdout"
+        );
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[cfg(unix)]
+#[test]
+fn plot_outside_writes_its_figure_before_printing() {
+    if !shepherd_rl::plot::font_registered() {
+        eprintln!("no TrueType font: plot_outside cannot draw, test skipped");
+        return;
+    }
+    let dir = scratch("cli-pipe-plot-outside");
+    let csv = dir.join("outside.csv");
+    std::fs::write(
+        &csv,
+        "episode,step,outside,mean_excess\n0,0,5,1.5\n0,100,2,0.5\n0,200,0,0\n",
+    )
+    .expect("writing the CSV");
+    let mut cmd = Command::new(example("plot_outside"));
+    cmd.arg("--out")
+        .arg(dir.join("fig"))
+        .arg(format!("run={}", csv.display()));
+    run_with_closed_stdout(cmd);
+    for f in ["fig.svg", "fig.png"] {
+        assert!(
+            dir.join(f).is_file(),
+            "{f} not written under a closed stdout"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }
