@@ -29,48 +29,25 @@ fn example(name: &str) -> PathBuf {
 #[cfg(unix)]
 #[test]
 fn a_closed_stdout_ends_an_example_by_sigpipe_without_a_panic() {
-    use std::os::unix::process::ExitStatusExt;
-    // The reader end is closed before the example starts, so its first line of results meets a
-    // closed pipe whatever the timing.
-    let (reader, writer) = std::io::pipe().expect("pipe");
-    drop(reader);
     let json =
         std::env::temp_dir().join(format!("shepherd-rl-cli-pipe-{}.json", std::process::id()));
     std::fs::remove_file(&json).ok();
-    let out = Command::new(example("validate"))
-        .args([
-            "--scenario",
-            "1h1t",
-            "--episodes",
-            "2",
-            "--threads",
-            "1",
-            "--json",
-        ])
-        .arg(&json)
-        .env("RUST_BACKTRACE", "1")
-        .stdout(Stdio::from(writer))
-        .stderr(Stdio::piped())
-        .output()
-        .expect("running validate");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !stderr.contains("panicked")
-            && !stderr.contains("Broken pipe")
-            && !stderr.contains("backtrace"),
-        "stderr: {stderr}"
-    );
+    let mut cmd = Command::new(example("validate"));
+    cmd.args([
+        "--scenario",
+        "1h1t",
+        "--episodes",
+        "2",
+        "--threads",
+        "1",
+        "--json",
+    ])
+    .arg(&json);
+    run_with_closed_stdout(cmd);
     // The result file is written before the summary line meets the closed pipe.
     let written = std::fs::read_to_string(&json).expect("validate --json written before printing");
     std::fs::remove_file(&json).ok();
     assert!(written.contains("\"success_rate\""), "{written}");
-    // SIGPIPE is signal 13 on Linux, macOS and the BSDs.
-    assert_eq!(
-        out.status.signal(),
-        Some(13),
-        "status {:?}, stderr: {stderr}",
-        out.status
-    );
 }
 
 #[test]
@@ -113,8 +90,9 @@ fn every_example_starts_through_cli_main() {
     );
 }
 
-/// Runs `cmd` with its stdout a pipe whose reader end is already closed; asserts that it ended
-/// by SIGPIPE, without a panic or a backtrace.
+/// Runs `cmd` with its stdout a pipe whose reader end is already closed, so that its first line
+/// of results meets a closed pipe whatever the timing; asserts that it ended by SIGPIPE, without
+/// a panic, a "Broken pipe" message or a backtrace.
 #[cfg(unix)]
 fn run_with_closed_stdout(mut cmd: Command) {
     use std::os::unix::process::ExitStatusExt;
@@ -128,9 +106,12 @@ fn run_with_closed_stdout(mut cmd: Command) {
         .expect("running the example");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        !stderr.contains("panicked") && !stderr.contains("backtrace"),
+        !stderr.contains("panicked")
+            && !stderr.contains("Broken pipe")
+            && !stderr.contains("backtrace"),
         "stderr: {stderr}"
     );
+    // SIGPIPE is signal 13 on Linux, macOS and the BSDs.
     assert_eq!(
         out.status.signal(),
         Some(13),
@@ -140,6 +121,7 @@ fn run_with_closed_stdout(mut cmd: Command) {
 }
 
 /// A fresh, empty directory under the system's temporary directory.
+#[cfg(unix)]
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("shepherd-rl-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
