@@ -459,8 +459,15 @@ fn run() -> Result<()> {
     }
     // The result files first: a reader that closes stdout early (SIGPIPE) cannot cost them.
     println!(
-        "{} driver={} selector={}{} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
+        "{}{}{} driver={} selector={}{} n={} m={} episodes={} seed={}: success {:.1} %, tau* {} ± {}, CM {}, {:.1} s",
         out.scenario,
+        if args.robust { " robust" } else { "" },
+        // The model flags given (e.g. " lambda=1.5"), so that a log of several runs says which is which.
+        args.model
+            .to_flags()
+            .chunks(2)
+            .map(|kv| format!(" {}={}", kv[0].trim_start_matches('-'), kv[1]))
+            .collect::<String>(),
         out.driver,
         out.selector,
         if args.engine == "exact" {
