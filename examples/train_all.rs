@@ -6,7 +6,7 @@
 //! ```
 //!
 //! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
-//! line), so `--resume` takes neither `--recipe` nor `--quick`.
+//! line), so `--resume` takes neither `--recipe`, `--selection-driver` nor `--quick`.
 //!
 //! The recipe is `shepherd_rl::training::recipe::shipped` (docs/REPRODUCTION.md §3): driving
 //! stage 1, a wide-domain stage 2, a refinement, two means of its checkpoints and the one with
@@ -19,6 +19,9 @@
 //! exist (`shepherd_rl::training::table`), and `<out>/report.json` lists every stage's
 //! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
 //! stage for a few short episodes (CI: it checks the plumbing, not the networks).
+//! `--selection-driver chosen` trains the selection network and the first two cooperative
+//! stages under the final driver instead of driving stage 2's (for a model under which stage
+//! 2's network is weak; the default keeps the shipped networks' recipe).
 //!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
@@ -62,6 +65,11 @@ struct Args {
     /// (default: shipped; a resumed run follows the plan it started with).
     #[arg(long)]
     recipe: Option<String>,
+    /// The shipped recipe's driver of the selection and first two cooperative stages: stage2
+    /// (driving stage 2's network, as the shipped networks were made; they start beside the
+    /// refinement) or chosen (the final driver, which the Table validates; they wait for it).
+    #[arg(long, value_enum, default_value = "stage2")]
+    selection_driver: recipe::SelectionDriver,
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -139,13 +147,14 @@ fn run() -> Result<()> {
     let stages = match planned {
         Some(mut stages) => {
             if args.recipe.is_some()
+                || args.selection_driver != recipe::SelectionDriver::Stage2
                 || args.quick
                 || args.targets.is_some()
                 || !args.model.is_empty()
             {
                 anyhow::bail!(
-                    "--resume follows the plan in {}/recipe.json; drop --recipe, --quick, \
-                     --targets and the model's flags",
+                    "--resume follows the plan in {}/recipe.json; drop --recipe, \
+                     --selection-driver, --quick, --targets and the model's flags",
                     args.out.display()
                 );
             }
@@ -170,7 +179,17 @@ fn run() -> Result<()> {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
-                "shipped" => recipe::shipped(&args.out, size, &pass)?,
+                "shipped" => recipe::shipped_with(
+                    &args.out,
+                    size,
+                    &pass,
+                    &recipe::ShippedOptions {
+                        selection_driver: args.selection_driver,
+                    },
+                )?,
+                "paper" if args.selection_driver != recipe::SelectionDriver::Stage2 => {
+                    anyhow::bail!("--selection-driver is an option of --recipe shipped")
+                }
                 "paper" => recipe::paper(&args.out, size, &pass)?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
             };

@@ -114,10 +114,49 @@ pub struct Passthrough {
     pub selection: Vec<String>,
 }
 
+/// Under which driving network the shipped recipe trains its selection network and the first
+/// two cooperative stages (base and shaped); the cooperative fine-tunes always use the chosen
+/// driver.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum SelectionDriver {
+    /// Driving stage 2's network (the shipped networks' way, and the default): those stages
+    /// start beside the driver's refinement, so the recipe takes less wall time.
+    #[default]
+    Stage2,
+    /// The recipe's final driver (`driving`, chosen after the refinement): those stages wait
+    /// for it but learn under the driver that the Table validates. For a model under which
+    /// stage 2's network is weak (at λ = 1.5 it herds 94.7 % of 1h1t episodes; see
+    /// docs/REPRODUCTION.md §3, session 22).
+    Chosen,
+}
+
+/// Options of the shipped recipe beyond its size and the flags passed on; `Default` is the
+/// recipe of the shipped networks.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ShippedOptions {
+    /// The driver of the selection and first cooperative stages.
+    pub selection_driver: SelectionDriver,
+}
+
 /// The recipe of the three shipped networks (docs/REPRODUCTION.md §3), into `out`; `extra`
 /// is passed on to its trainer stages.
 pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
+    shipped_with(out, size, extra, &ShippedOptions::default())
+}
+
+/// [`shipped`] with `options` (the default options give the same stages).
+pub fn shipped_with(
+    out: &Path,
+    size: Size,
+    extra: &Passthrough,
+    options: &ShippedOptions,
+) -> anyhow::Result<Vec<Stage>> {
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
+    // The driver of the selection, cooperative-base and cooperative-shaped stages.
+    let sd = match options.selection_driver {
+        SelectionDriver::Stage2 => "driving-2",
+        SelectionDriver::Chosen => "driving",
+    };
     let quick = size == Size::Quick;
     // (episodes, evaluation every, checkpoints averaged) of the stages whose length matters.
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
@@ -247,7 +286,7 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
             .concat(),
             out,
         )?,
-        // The 1h5t selection network, with the stage-2 driver. The recipe's longest stage: its
+        // The 1h5t selection network, with the stage-2 driver (or the chosen one: `options`). The recipe's longest stage: its
         // greedy evaluations take both cores (the same results as one), so it gains on the
         // cooperative chain beside it, which has time to spare. 15,000 episodes (the paper's E
         // and the shipped chain's run: 20,000): that run's best evaluation was at episode
@@ -255,12 +294,12 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
         // are the same run and give the same network (docs/REPRODUCTION.md §3, session 19).
         stage(
             "selection",
-            &["driving-2"],
+            &[sd],
             "train_selection",
             selection_trainer(
                 format!(
                     "--seed 0 --driver {} {coop_flags} --eval-threads 2 --episodes {}",
-                    p("driving-2", "driving.safetensors"),
+                    p(sd, "driving.safetensors"),
                     n(15_000, 4)
                 ),
                 shrink_selection,
@@ -275,12 +314,12 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
         // session 17).
         stage(
             "cooperative-base",
-            &["driving-2"],
+            &[sd],
             "train_cooperative",
             selection_trainer(
                 format!(
                     "--seed 1 --driver {} {coop_flags} --episodes {}",
-                    p("driving-2", "driving.safetensors"),
+                    p(sd, "driving.safetensors"),
                     n(4000, 4)
                 ),
                 shrink_selection,
@@ -289,14 +328,14 @@ pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Ve
         )?,
         stage(
             "cooperative-shaped",
-            &["cooperative-base", "driving-2"],
+            &["cooperative-base", sd],
             "train_cooperative",
             selection_trainer(
                 format!(
                     "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
                      --save-every-eval --episodes {}",
                     p("cooperative-base", "cooperative.safetensors"),
-                    p("driving-2", "driving.safetensors"),
+                    p(sd, "driving.safetensors"),
                     n(4000, 4)
                 ),
                 shrink_selection,
@@ -681,4 +720,63 @@ pub fn run(
         .iter()
         .map(|s| reports.get(&s.name).cloned())
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn driver_of(stages: &[Stage], name: &str) -> (Vec<String>, PathBuf) {
+        let s = stages.iter().find(|s| s.name == name).unwrap();
+        match &s.task {
+            Task::Selection(a) => (s.needs.clone(), a.driver.clone().unwrap()),
+            _ => panic!("{name} is not a selection stage"),
+        }
+    }
+
+    #[test]
+    fn the_default_options_are_the_shipped_recipe() {
+        let out = Path::new("runs/x");
+        let extra = Passthrough::default();
+        let a = shipped(out, Size::Full, &extra).unwrap();
+        let b = shipped_with(out, Size::Full, &extra, &ShippedOptions::default()).unwrap();
+        let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
+        assert_eq!(commands(&a), commands(&b));
+        let (needs, driver) = driver_of(&a, "selection");
+        assert_eq!(needs, ["driving-2"]);
+        assert_eq!(driver, out.join("driving-2").join("driving.safetensors"));
+    }
+
+    #[test]
+    fn the_chosen_driver_trains_selection_and_the_first_cooperative_stages() {
+        let out = Path::new("runs/x");
+        let options = ShippedOptions {
+            selection_driver: SelectionDriver::Chosen,
+        };
+        let stages = shipped_with(out, Size::Quick, &Passthrough::default(), &options).unwrap();
+        let chosen = out.join("driving").join("driving.safetensors");
+        for name in [
+            "selection",
+            "cooperative-base",
+            "cooperative-shaped",
+            "cooperative-ft1",
+            "cooperative-ft2",
+        ] {
+            let (needs, driver) = driver_of(&stages, name);
+            assert!(needs.iter().any(|n| n == "driving"), "{name}: {needs:?}");
+            assert_eq!(driver, chosen, "{name}");
+        }
+        // Nothing else changes.
+        let default = shipped(out, Size::Quick, &Passthrough::default()).unwrap();
+        let differ: Vec<&str> = stages
+            .iter()
+            .zip(&default)
+            .filter(|(a, b)| a.command != b.command || a.needs != b.needs)
+            .map(|(a, _)| a.name.as_str())
+            .collect();
+        assert_eq!(
+            differ,
+            ["selection", "cooperative-base", "cooperative-shaped"]
+        );
+    }
 }
