@@ -19,9 +19,10 @@
 //! exist (`shepherd_rl::training::table`), and `<out>/report.json` lists every stage's
 //! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
 //! stage for a few short episodes (CI: it checks the plumbing, not the networks).
-//! `--selection-driver chosen` trains the selection network and the first two cooperative
-//! stages under the final driver instead of driving stage 2's (for a model under which stage
-//! 2's network is weak; the default keeps the shipped networks' recipe).
+//! The selection network and the first two cooperative stages train under the final driver
+//! (`--selection-driver chosen`, the default since session 23: from scratch it meets every
+//! Table goal); `--selection-driver stage2` trains them under driving stage 2's network, as
+//! the shipped networks were made.
 //!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
@@ -65,11 +66,12 @@ struct Args {
     /// (default: shipped; a resumed run follows the plan it started with).
     #[arg(long)]
     recipe: Option<String>,
-    /// The shipped recipe's driver of the selection and first two cooperative stages: stage2
-    /// (driving stage 2's network, as the shipped networks were made; they start beside the
-    /// refinement) or chosen (the final driver, which the Table validates; they wait for it).
-    #[arg(long, value_enum, default_value = "stage2")]
-    selection_driver: recipe::SelectionDriver,
+    /// The shipped recipe's driver of the selection and first two cooperative stages: chosen
+    /// (the final driver, which the Table validates; they wait for it) or stage2 (driving
+    /// stage 2's network, as the shipped networks were made; they start beside the refinement)
+    /// [default: chosen].
+    #[arg(long, value_enum)]
+    selection_driver: Option<recipe::SelectionDriver>,
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -147,7 +149,7 @@ fn run() -> Result<()> {
     let stages = match planned {
         Some(mut stages) => {
             if args.recipe.is_some()
-                || args.selection_driver != recipe::SelectionDriver::Stage2
+                || args.selection_driver.is_some()
                 || args.quick
                 || args.targets.is_some()
                 || !args.model.is_empty()
@@ -184,10 +186,10 @@ fn run() -> Result<()> {
                     size,
                     &pass,
                     &recipe::ShippedOptions {
-                        selection_driver: args.selection_driver,
+                        selection_driver: args.selection_driver.unwrap_or_default(),
                     },
                 )?,
-                "paper" if args.selection_driver != recipe::SelectionDriver::Stage2 => {
+                "paper" if args.selection_driver.is_some() => {
                     anyhow::bail!("--selection-driver is an option of --recipe shipped")
                 }
                 "paper" => recipe::paper(&args.out, size, &pass)?,

@@ -119,27 +119,33 @@ pub struct Passthrough {
 /// driver.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 pub enum SelectionDriver {
-    /// Driving stage 2's network (the shipped networks' way, and the default): those stages
-    /// start beside the driver's refinement, so the recipe takes less wall time.
-    #[default]
+    /// Driving stage 2's network, as the shipped networks were made: those stages start
+    /// beside the driver's refinement, but learn under a weaker driver than the one the Table
+    /// validates (from scratch at the paper's λ the 2h5t network then misses 100 % on seed 0
+    /// by one episode; at λ = 1.5 the 1h5t network reaches only 82.9–85.7 %).
     Stage2,
-    /// The recipe's final driver (`driving`, chosen after the refinement): those stages wait
-    /// for it but learn under the driver that the Table validates. For a model under which
-    /// stage 2's network is weak (at λ = 1.5 it herds 94.7 % of 1h1t episodes; see
-    /// docs/REPRODUCTION.md §3, session 22).
+    /// The recipe's final driver (`driving`, chosen after the refinement), the default since
+    /// session 23: those stages wait for it and learn under the driver that the Table
+    /// validates. From scratch it meets every Table goal on seeds 0–2 at the paper's model,
+    /// in less wall time, because a better driver ends training episodes sooner
+    /// (docs/REPRODUCTION.md §3, session 23).
+    #[default]
     Chosen,
 }
 
-/// Options of the shipped recipe beyond its size and the flags passed on; `Default` is the
-/// recipe of the shipped networks.
+/// Options of the shipped recipe beyond its size and the flags passed on. `Default` is
+/// `train_all`'s recipe; the shipped networks were made with
+/// `selection_driver: SelectionDriver::Stage2`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ShippedOptions {
     /// The driver of the selection and first cooperative stages.
     pub selection_driver: SelectionDriver,
 }
 
-/// The recipe of the three shipped networks (docs/REPRODUCTION.md §3), into `out`; `extra`
-/// is passed on to its trainer stages.
+/// The recipe of the three shipped networks (docs/REPRODUCTION.md §3) with the default
+/// [`ShippedOptions`] (the selection stages under the chosen driver; the shipped networks
+/// themselves were made with [`SelectionDriver::Stage2`]: [`shipped_with`]), into `out`;
+/// `extra` is passed on to its trainer stages.
 pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
     shipped_with(out, size, extra, &ShippedOptions::default())
 }
@@ -286,7 +292,7 @@ pub fn shipped_with(
             .concat(),
             out,
         )?,
-        // The 1h5t selection network, with the stage-2 driver (or the chosen one: `options`). The recipe's longest stage: its
+        // The 1h5t selection network, with the chosen driver (or stage 2's: `options`). The recipe's longest stage: its
         // greedy evaluations take both cores (the same results as one), so it gains on the
         // cooperative chain beside it, which has time to spare. 15,000 episodes (the paper's E
         // and the shipped chain's run: 20,000): that run's best evaluation was at episode
@@ -743,8 +749,28 @@ mod tests {
         let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
         assert_eq!(commands(&a), commands(&b));
         let (needs, driver) = driver_of(&a, "selection");
-        assert_eq!(needs, ["driving-2"]);
-        assert_eq!(driver, out.join("driving-2").join("driving.safetensors"));
+        assert_eq!(needs, ["driving"]);
+        assert_eq!(driver, out.join("driving").join("driving.safetensors"));
+    }
+
+    #[test]
+    fn stage2_trains_selection_and_the_first_cooperative_stages_under_driving_stage_2() {
+        let out = Path::new("runs/x");
+        let options = ShippedOptions {
+            selection_driver: SelectionDriver::Stage2,
+        };
+        let stages = shipped_with(out, Size::Quick, &Passthrough::default(), &options).unwrap();
+        for (name, driver) in [
+            ("selection", "driving-2"),
+            ("cooperative-base", "driving-2"),
+            ("cooperative-shaped", "driving-2"),
+            ("cooperative-ft1", "driving"),
+            ("cooperative-ft2", "driving"),
+        ] {
+            let (needs, d) = driver_of(&stages, name);
+            assert!(needs.iter().any(|n| n == driver), "{name}: {needs:?}");
+            assert_eq!(d, out.join(driver).join("driving.safetensors"), "{name}");
+        }
     }
 
     #[test]
@@ -766,8 +792,11 @@ mod tests {
             assert!(needs.iter().any(|n| n == "driving"), "{name}: {needs:?}");
             assert_eq!(driver, chosen, "{name}");
         }
-        // Nothing else changes.
-        let default = shipped(out, Size::Quick, &Passthrough::default()).unwrap();
+        // Nothing else differs from stage 2's recipe.
+        let stage2 = ShippedOptions {
+            selection_driver: SelectionDriver::Stage2,
+        };
+        let default = shipped_with(out, Size::Quick, &Passthrough::default(), &stage2).unwrap();
         let differ: Vec<&str> = stages
             .iter()
             .zip(&default)
