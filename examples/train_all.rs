@@ -45,7 +45,7 @@ use shepherd_rl::training::recipe::{self, Size, StageReport};
 use shepherd_rl::training::table;
 
 #[derive(Parser, Debug, Serialize)]
-#[command(about = "Train every shipped network from scratch (the shipped recipe), then validate")]
+#[command(about = "Train the three networks from scratch (the shipped recipe), then validate")]
 struct Args {
     /// Output directory (refused if it exists and is not empty, unless --force or --resume).
     #[arg(long, default_value = "runs/all")]
@@ -68,7 +68,7 @@ struct Args {
     recipe: Option<String>,
     /// The shipped recipe's driver of the selection and first two cooperative stages: chosen
     /// (the final driver, which the Table validates; they wait for it) or stage2 (driving
-    /// stage 2's network, as the shipped networks were made; they start beside the refinement)
+    /// stage 2's network, as the shipped networks' chain did; they start beside the refinement)
     /// [default: chosen].
     #[arg(long, value_enum)]
     selection_driver: Option<recipe::SelectionDriver>,

@@ -119,7 +119,7 @@ pub struct Passthrough {
 /// driver.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 pub enum SelectionDriver {
-    /// Driving stage 2's network, as the shipped networks were made: those stages start
+    /// Driving stage 2's network, as in the shipped networks' chain: those stages start
     /// beside the driver's refinement, but learn under a weaker driver than the one the Table
     /// validates (from scratch at the paper's λ the 2h5t network then misses 100 % on seed 0
     /// by one episode; at λ = 1.5 the 1h5t network reaches only 82.9–85.7 %).
@@ -134,8 +134,8 @@ pub enum SelectionDriver {
 }
 
 /// Options of the shipped recipe beyond its size and the flags passed on. `Default` is
-/// `train_all`'s recipe; the shipped networks were made with
-/// `selection_driver: SelectionDriver::Stage2`.
+/// `train_all`'s recipe; the shipped networks' chain trained its selection stages as
+/// `selection_driver: SelectionDriver::Stage2` does.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ShippedOptions {
     /// The driver of the selection and first cooperative stages.
@@ -143,8 +143,8 @@ pub struct ShippedOptions {
 }
 
 /// The recipe of the three shipped networks (docs/REPRODUCTION.md §3) with the default
-/// [`ShippedOptions`] (the selection stages under the chosen driver; the shipped networks
-/// themselves were made with [`SelectionDriver::Stage2`]: [`shipped_with`]), into `out`;
+/// [`ShippedOptions`] (the selection stages under the chosen driver; the shipped networks'
+/// chain trained them as [`SelectionDriver::Stage2`] does: [`shipped_with`]), into `out`;
 /// `extra` is passed on to its trainer stages.
 pub fn shipped(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
     shipped_with(out, size, extra, &ShippedOptions::default())
