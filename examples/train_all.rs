@@ -134,8 +134,6 @@ fn run() -> Result<()> {
     let resume = args.resume.is_some();
     if let Some(dir) = &args.resume {
         args.out = dir.clone();
-    } else {
-        shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
     }
     let size = if args.quick { Size::Quick } else { Size::Full };
 
@@ -201,6 +199,11 @@ fn run() -> Result<()> {
             };
             // The model is checked before any stage starts.
             spec.model.apply(ModelParams::default())?;
+            // Only a plan that stands gets an output directory: a refused command (an unknown
+            // recipe, a flag of the other recipe, an invalid model) leaves no trace on disk.
+            if !resume {
+                shepherd_rl::cli::prepare_out_dir(&args.out, args.force)?;
+            }
             if table_episodes(&args) > 0 {
                 stages.extend(table_of(&args, &spec));
             }
