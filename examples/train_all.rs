@@ -6,7 +6,9 @@
 //! ```
 //!
 //! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
-//! line), so `--resume` takes neither `--recipe`, `--selection-driver` nor `--quick`.
+//! line), so `--resume` takes neither `--recipe`, `--selection-driver`, `--seed` nor `--quick`.
+//! `--seed K` adds K to every trainer's seed (`recipe::shift_training_seeds`): the same recipe
+//! from another random initialisation, validated on the same Table seeds.
 //!
 //! The recipe is `shepherd_rl::training::recipe::shipped` (docs/REPRODUCTION.md §3): driving
 //! stage 1, a wide-domain stage 2, a refinement, two means of its checkpoints and the one with
@@ -72,6 +74,11 @@ struct Args {
     /// [default: chosen].
     #[arg(long, value_enum)]
     selection_driver: Option<recipe::SelectionDriver>,
+    /// Added to every trainer stage's training seed (the recipe's own are 0, 1 and 2): the
+    /// same recipe from another random initialisation, validated on the same Table seeds
+    /// [default: 0, the recipe as documented].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Every stage a few short episodes (checks the plumbing; the networks are useless).
     #[arg(long, default_value_t = false)]
     quick: bool,
@@ -148,13 +155,14 @@ fn run() -> Result<()> {
         Some(mut stages) => {
             if args.recipe.is_some()
                 || args.selection_driver.is_some()
+                || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
                 || !args.model.is_empty()
             {
                 anyhow::bail!(
                     "--resume follows the plan in {}/recipe.json; drop --recipe, \
-                     --selection-driver, --quick, --targets and the model's flags",
+                     --selection-driver, --seed, --quick, --targets and the model's flags",
                     args.out.display()
                 );
             }
@@ -193,6 +201,7 @@ fn run() -> Result<()> {
                 "paper" => recipe::paper(&args.out, size, &pass)?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
             };
+            recipe::shift_training_seeds(&mut stages, args.seed.unwrap_or(0))?;
             let spec = TableSpec {
                 targets: args.targets,
                 model: args.model.clone(),

@@ -501,6 +501,62 @@ pub fn paper(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<
     ])
 }
 
+/// Adds `offset` to the training seed of every trainer stage in `stages` (`train_all --seed`):
+/// the same recipe from another random initialisation and another stream of training episodes,
+/// to ask whether its results depend on the training seed. The validation seeds (the Table's,
+/// `select_driver`'s, the trainers' evaluation seed) do not move, so the runs are compared on
+/// the same episodes. `offset` 0 leaves the recipe as it is.
+///
+/// ```
+/// use std::path::Path;
+/// use shepherd_rl::training::recipe::{self, Passthrough, Size};
+///
+/// let mut stages = recipe::shipped(Path::new("runs/s1"), Size::Full, &Passthrough::default())?;
+/// recipe::shift_training_seeds(&mut stages, 1)?;
+/// assert!(stages[0].command.starts_with("train_driving --seed 1 "));
+/// assert!(recipe::shift_training_seeds(&mut stages, u64::MAX).is_err());
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+pub fn shift_training_seeds(stages: &mut [Stage], offset: u64) -> anyhow::Result<()> {
+    // Checked first, so that an error leaves `stages` as they were.
+    for st in stages.iter() {
+        if let Some(seed) = training_seed(&st.task) {
+            seed.checked_add(offset).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--seed {offset}: stage {}'s training seed {seed} + {offset} overflows u64",
+                    st.name
+                )
+            })?;
+        }
+    }
+    for st in stages.iter_mut() {
+        let seed = match &mut st.task {
+            Task::Driving(a) => &mut a.seed,
+            Task::Selection(a) => &mut a.seed,
+            Task::Average(_) | Task::Select(_) | Task::Table(_) => continue,
+        };
+        *seed += offset;
+        let shifted = *seed;
+        let mut words: Vec<String> = st.command.split(' ').map(String::from).collect();
+        let at = words
+            .iter()
+            .position(|w| w == "--seed")
+            .filter(|&i| i + 1 < words.len())
+            .ok_or_else(|| anyhow::anyhow!("stage {}'s command has no --seed", st.name))?;
+        words[at + 1] = shifted.to_string();
+        st.command = words.join(" ");
+    }
+    Ok(())
+}
+
+fn training_seed(task: &Task) -> Option<u64> {
+    match task {
+        Task::Driving(a) => Some(a.seed),
+        Task::Selection(a) => Some(a.seed),
+        Task::Average(_) | Task::Select(_) | Task::Table(_) => None,
+    }
+}
+
 const PLAN_FILE: &str = "recipe.json";
 
 /// Writes `stages` to `<out>/recipe.json`, so that a resumed run follows the plan it started
@@ -737,6 +793,55 @@ mod tests {
         match &s.task {
             Task::Selection(a) => (s.needs.clone(), a.driver.clone().unwrap()),
             _ => panic!("{name} is not a selection stage"),
+        }
+    }
+
+    #[test]
+    fn a_seed_offset_moves_every_training_seed_and_nothing_else() {
+        let out = Path::new("runs/x");
+        for recipe in ["shipped", "paper"] {
+            let build = || match recipe {
+                "shipped" => shipped(out, Size::Full, &Passthrough::default()).unwrap(),
+                _ => paper(out, Size::Full, &Passthrough::default()).unwrap(),
+            };
+            let base = build();
+            let mut moved = build();
+            shift_training_seeds(&mut moved, 7).unwrap();
+            let mut trainers = 0;
+            for (a, b) in base.iter().zip(&moved) {
+                match (training_seed(&a.task), training_seed(&b.task)) {
+                    (Some(x), Some(y)) => {
+                        trainers += 1;
+                        assert_eq!(y, x + 7, "{}", a.name);
+                        assert_eq!(
+                            b.command,
+                            a.command
+                                .replace(&format!("--seed {x} "), &format!("--seed {y} ")),
+                            "{}",
+                            a.name
+                        );
+                        // The command line still parses to the task it reports.
+                        let argv: Vec<&str> = b.command.split(' ').collect();
+                        let seed_of = |v: &[&str]| {
+                            v.iter()
+                                .position(|w| *w == "--seed")
+                                .map(|i| v[i + 1].to_string())
+                        };
+                        assert_eq!(seed_of(&argv), Some(y.to_string()));
+                    }
+                    (None, None) => assert_eq!(a.command, b.command, "{}", a.name),
+                    _ => unreachable!(),
+                }
+            }
+            assert!(trainers >= 3, "{recipe}: {trainers}");
+            let mut zero = build();
+            shift_training_seeds(&mut zero, 0).unwrap();
+            let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
+            assert_eq!(commands(&zero), commands(&base));
+            // An overflow is an error and changes nothing.
+            let mut big = build();
+            assert!(shift_training_seeds(&mut big, u64::MAX).is_err());
+            assert_eq!(commands(&big), commands(&base));
         }
     }
 
