@@ -838,10 +838,13 @@ mod tests {
             shift_training_seeds(&mut zero, 0).unwrap();
             let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
             assert_eq!(commands(&zero), commands(&base));
-            // An overflow is an error and changes nothing.
+            // An overflow is an error and changes nothing (the paper's seeds are all 0, so
+            // they are moved to 1 first).
             let mut big = build();
+            shift_training_seeds(&mut big, 1).unwrap();
+            let before = commands(&big);
             assert!(shift_training_seeds(&mut big, u64::MAX).is_err());
-            assert_eq!(commands(&big), commands(&base));
+            assert_eq!(commands(&big), before);
         }
     }
 
