@@ -796,6 +796,24 @@ mod tests {
         }
     }
 
+    /// The quick shipped recipe into `runs/x` with the selection stages under `driver`.
+    fn quick_under(driver: SelectionDriver) -> Vec<Stage> {
+        let options = ShippedOptions {
+            selection_driver: driver,
+        };
+        shipped_with(
+            Path::new("runs/x"),
+            Size::Quick,
+            &Passthrough::default(),
+            &options,
+        )
+        .unwrap()
+    }
+
+    fn commands(stages: &[Stage]) -> Vec<String> {
+        stages.iter().map(|s| s.command.clone()).collect()
+    }
+
     #[test]
     fn a_seed_offset_moves_every_training_seed_and_nothing_else() {
         let out = Path::new("runs/x");
@@ -836,7 +854,6 @@ mod tests {
             assert!(trainers >= 3, "{recipe}: {trainers}");
             let mut zero = build();
             shift_training_seeds(&mut zero, 0).unwrap();
-            let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
             assert_eq!(commands(&zero), commands(&base));
             // An overflow is an error and changes nothing (the paper's seeds are all 0, so
             // they are moved to 1 first).
@@ -854,7 +871,6 @@ mod tests {
         let extra = Passthrough::default();
         let a = shipped(out, Size::Full, &extra).unwrap();
         let b = shipped_with(out, Size::Full, &extra, &ShippedOptions::default()).unwrap();
-        let commands = |s: &[Stage]| s.iter().map(|s| s.command.clone()).collect::<Vec<_>>();
         assert_eq!(commands(&a), commands(&b));
         let (needs, driver) = driver_of(&a, "selection");
         assert_eq!(needs, ["driving"]);
@@ -864,10 +880,7 @@ mod tests {
     #[test]
     fn stage2_trains_selection_and_the_first_cooperative_stages_under_driving_stage_2() {
         let out = Path::new("runs/x");
-        let options = ShippedOptions {
-            selection_driver: SelectionDriver::Stage2,
-        };
-        let stages = shipped_with(out, Size::Quick, &Passthrough::default(), &options).unwrap();
+        let stages = quick_under(SelectionDriver::Stage2);
         for (name, driver) in [
             ("selection", "driving-2"),
             ("cooperative-base", "driving-2"),
@@ -884,10 +897,7 @@ mod tests {
     #[test]
     fn the_chosen_driver_trains_selection_and_the_first_cooperative_stages() {
         let out = Path::new("runs/x");
-        let options = ShippedOptions {
-            selection_driver: SelectionDriver::Chosen,
-        };
-        let stages = shipped_with(out, Size::Quick, &Passthrough::default(), &options).unwrap();
+        let stages = quick_under(SelectionDriver::Chosen);
         let chosen = out.join("driving").join("driving.safetensors");
         for name in [
             "selection",
@@ -901,13 +911,10 @@ mod tests {
             assert_eq!(driver, chosen, "{name}");
         }
         // Nothing else differs from stage 2's recipe.
-        let stage2 = ShippedOptions {
-            selection_driver: SelectionDriver::Stage2,
-        };
-        let default = shipped_with(out, Size::Quick, &Passthrough::default(), &stage2).unwrap();
+        let stage2 = quick_under(SelectionDriver::Stage2);
         let differ: Vec<&str> = stages
             .iter()
-            .zip(&default)
+            .zip(&stage2)
             .filter(|(a, b)| a.command != b.command || a.needs != b.needs)
             .map(|(a, _)| a.name.as_str())
             .collect();
