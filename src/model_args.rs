@@ -63,11 +63,17 @@ pub struct ModelArgs {
     #[arg(long, allow_negative_numbers = true)]
     #[serde(default)]
     pub rho_g: Option<f64>,
+    /// Model: half-width of the square domain D = [−w, w]² that positions are clamped to
+    /// (default 100: the paper's L = 100 read as the half-width). The paper's validation disc of
+    /// radius L/2 suggests the other reading, L as D's side: `--domain-half-width 50`.
+    #[arg(long, allow_negative_numbers = true)]
+    #[serde(default)]
+    pub domain_half_width: Option<f64>,
 }
 
 impl ModelArgs {
     /// The fields in flag order: (flag, value).
-    fn fields(&self) -> [(&'static str, Option<f64>); 8] {
+    fn fields(&self) -> [(&'static str, Option<f64>); 9] {
         [
             ("--sigma", self.sigma),
             ("--lambda", self.lambda),
@@ -77,6 +83,7 @@ impl ModelArgs {
             ("--v-max-t", self.v_max_t),
             ("--v-max-h", self.v_max_h),
             ("--rho-g", self.rho_g),
+            ("--domain-half-width", self.domain_half_width),
         ]
     }
 
@@ -97,6 +104,7 @@ impl ModelArgs {
         set(&mut p.v_max_t, self.v_max_t);
         set(&mut p.v_max_h, self.v_max_h);
         set(&mut p.rho_g, self.rho_g);
+        set(&mut p.l, self.domain_half_width);
         p.validate()?;
         Ok(p)
     }
@@ -141,6 +149,7 @@ mod tests {
             ("--lambda", "lambda"),
             ("--repulsion-c", "c"),
             ("--v-max-h", "v_max_h"),
+            ("--domain-half-width", "l"),
         ] {
             for bad in ["NaN", "inf", "-1", "0"] {
                 let a = parse(&[flag.into(), bad.into()]);
@@ -170,13 +179,15 @@ mod tests {
             lambda in proptest::option::of(1e-3f64..10.0),
             c in proptest::option::of(1e-3f64..100.0),
             v_max_t in proptest::option::of(1e-3f64..10.0),
+            domain_half_width in proptest::option::of(5.5f64..500.0),
         ) {
-            let a = ModelArgs { sigma, lambda, c, v_max_t, ..ModelArgs::default() };
+            let a = ModelArgs { sigma, lambda, c, v_max_t, domain_half_width, ..ModelArgs::default() };
             let b = parse(&a.to_flags());
             prop_assert_eq!(&a, &b);
             let p = b.apply(ModelParams::default()).unwrap();
             prop_assert_eq!(p.sigma, sigma.unwrap_or(1.0));
             prop_assert_eq!(p.c, c.unwrap_or(20.0));
+            prop_assert_eq!(p.l, domain_half_width.unwrap_or(100.0));
         }
     }
 }

@@ -48,7 +48,7 @@ use crate::plot::{BLUE, Figure, Series, moving_average};
 use crate::policy::SelectorKind;
 use crate::provenance::Provenance;
 use crate::resume::{Checkpoints, Resumed, StopSignal, append_line, truncate_rows};
-use crate::sim::{State, Vec2};
+use crate::sim::{InitialCondition, State, Vec2};
 
 /// Command-line knobs of the driving trainer; defaults are the paper's.
 #[derive(Parser, Debug, Clone, Serialize, Deserialize)]
@@ -307,10 +307,18 @@ fn run_driving(
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
 
+    let model = args.model.apply(DrivingConfig::default().model)?;
     let env_cfg = DrivingConfig {
         horizon: args.horizon,
         settle_steps: args.settle_steps,
-        model: args.model.apply(DrivingConfig::default().model)?,
+        model,
+        // The default laws, on this model's domain (training draws its own, below).
+        herder_ic: InitialCondition::Square {
+            half_width: model.l,
+        },
+        target_ic: InitialCondition::Square {
+            half_width: model.l,
+        },
         ..DrivingConfig::default()
     };
     // The greedy evaluations' scenarios, with the same model.
@@ -358,6 +366,12 @@ fn run_driving(
         .unwrap_or_else(|| vec![args.ic_half_width]);
     if half_widths.is_empty() || half_widths.iter().any(|w| !w.is_finite() || *w <= 0.0) {
         anyhow::bail!("--ic-half-widths must be finite and > 0, got {half_widths:?}");
+    }
+    if let Some(w) = half_widths.iter().find(|w| **w > model.l) {
+        anyhow::bail!(
+            "--ic-half-width(s) {w} is wider than the domain's half-width {} (--domain-half-width)",
+            model.l
+        );
     }
 
     // Recorded start states: (herder, target) positions.

@@ -58,6 +58,8 @@ impl EnvConfig {
         self.model.validate()?;
         self.herder_ic.validate()?;
         self.target_ic.validate()?;
+        crate::error::ic_inside_domain("herder_ic", &self.herder_ic, &self.model)?;
+        crate::error::ic_inside_domain("target_ic", &self.target_ic, &self.model)?;
         if self.herders == 0 {
             return Err(config("herders", "need at least one herder"));
         }

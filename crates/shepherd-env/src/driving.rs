@@ -92,6 +92,8 @@ impl DrivingEnv {
         cfg.reward.validate()?;
         cfg.herder_ic.validate()?;
         cfg.target_ic.validate()?;
+        crate::error::ic_inside_domain("herder_ic", &cfg.herder_ic, &cfg.model)?;
+        crate::error::ic_inside_domain("target_ic", &cfg.target_ic, &cfg.model)?;
         if cfg.horizon == 0 {
             return Err(crate::error::config("horizon", "must be > 0"));
         }
@@ -142,6 +144,8 @@ impl DrivingEnv {
         herder_ic: &InitialCondition,
         target_ic: &InitialCondition,
     ) -> Result<([f32; 6], Info), EnvError> {
+        crate::error::ic_inside_domain("herder_ic", herder_ic, &self.cfg.model)?;
+        crate::error::ic_inside_domain("target_ic", target_ic, &self.cfg.model)?;
         let state = State::sample(1, 1, herder_ic, target_ic, &mut rng)?;
         self.reset_to(state, rng)
     }

@@ -49,3 +49,23 @@ pub(crate) fn config(field: &'static str, reason: impl Into<String>) -> EnvError
         reason: reason.into(),
     }
 }
+
+/// Refuses an initial-condition law that can draw positions outside a clamped domain
+/// `[−l, l]²` (they would be clamped in silence at the first step).
+pub(crate) fn ic_inside_domain(
+    field: &'static str,
+    ic: &shepherd_sim::InitialCondition,
+    model: &shepherd_sim::ModelParams,
+) -> Result<(), EnvError> {
+    let extent = ic.max_coordinate();
+    if model.boundary == shepherd_sim::Boundary::Clamp && extent > model.l {
+        return Err(config(
+            field,
+            format!(
+                "draws positions up to {extent} from the goal, outside the domain's half-width l = {}",
+                model.l
+            ),
+        ));
+    }
+    Ok(())
+}

@@ -335,3 +335,36 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn initial_laws_outside_a_clamped_domain_are_refused() {
+    // The domain D = [−50, 50]²: the default laws (square of half-width 100) do not fit it.
+    let model = ModelParams {
+        l: 50.0,
+        ..ModelParams::default()
+    };
+    let wide = DrivingConfig {
+        model,
+        ..DrivingConfig::default()
+    };
+    let e = DrivingEnv::new(wide).unwrap_err().to_string();
+    assert!(e.contains("herder_ic") && e.contains("50"), "{e}");
+    let fits = DrivingConfig {
+        model,
+        herder_ic: InitialCondition::Square { half_width: 50.0 },
+        target_ic: InitialCondition::Square { half_width: 50.0 },
+        ..DrivingConfig::default()
+    };
+    let mut env = DrivingEnv::new(fits).unwrap();
+    assert!(env.reset(1).is_ok());
+    // A law given at reset is checked too.
+    let far = InitialCondition::Square { half_width: 60.0 };
+    let rng = ChaCha8Rng::seed_from_u64(1);
+    let e = env.reset_with(rng, &far, &far).unwrap_err().to_string();
+    assert!(e.contains("herder_ic"), "{e}");
+    // The validation scenarios' configs are checked the same way.
+    let mut cfg = shepherd_env::Scenario::Driving1h1t.config();
+    cfg.model.l = 40.0;
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("herder_ic"), "{e}");
+}

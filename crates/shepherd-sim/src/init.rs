@@ -60,6 +60,23 @@ impl InitialCondition {
         }
     }
 
+    /// The largest `|x|` or `|y|` a draw can have: the disc's or annulus's outer radius, the
+    /// square's half-width. A clamped domain must contain it.
+    ///
+    /// ```
+    /// use shepherd_sim::InitialCondition;
+    /// assert_eq!(InitialCondition::validation(100.0).max_coordinate(), 50.0);
+    /// assert_eq!(InitialCondition::Square { half_width: 70.0 }.max_coordinate(), 70.0);
+    /// ```
+    pub fn max_coordinate(&self) -> f64 {
+        match *self {
+            InitialCondition::Disc { radius, .. } => radius,
+            InitialCondition::Quadrant { half_width, .. }
+            | InitialCondition::Square { half_width } => half_width,
+            InitialCondition::Annulus { outer, .. } => outer,
+        }
+    }
+
     /// Checks the law's parameters.
     pub fn validate(&self) -> Result<(), SimError> {
         match *self {
