@@ -198,7 +198,7 @@ fn run() -> Result<()> {
     writeln!(evals_csv, "iteration,mean_steps,success,wall_s")?;
     let mut evals: Vec<Eval> = Vec::new();
     let eval_pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads.max(1))
+        .num_threads(args.threads)
         .build()?;
     let evaluate = |net: &PlainMlp| {
         mean_episode_cost(

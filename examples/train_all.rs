@@ -206,8 +206,11 @@ fn run() -> Result<()> {
                 targets: args.targets,
                 model: args.model.clone(),
             };
-            // The model is checked before any stage starts.
+            // The model and the job count are checked before any stage starts.
             spec.model.apply(ModelParams::default())?;
+            if args.jobs == 0 {
+                anyhow::bail!("--jobs must be >= 1 (stages run at once), got 0");
+            }
             // Only a plan that stands gets an output directory: a refused command (an unknown
             // recipe, a flag of the other recipe, an invalid model) leaves no trace on disk.
             if !resume {

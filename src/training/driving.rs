@@ -327,6 +327,9 @@ fn run_driving(
         c
     };
     let mut env = DrivingEnv::new(env_cfg)?;
+    if args.target_update_interval == 0 {
+        anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
+    }
     let config = DqnConfig {
         learning_rate: args.learning_rate,
         buffer_size: args.buffer_size,
@@ -355,7 +358,8 @@ fn run_driving(
                 "unknown --target-update-unit '{other}' (episodes, steps or gradient-steps)"
             ),
         },
-        target_update_interval: args.target_update_interval.max(1) as usize,
+        target_update_interval: usize::try_from(args.target_update_interval)
+            .context("--target-update-interval does not fit this machine's usize")?,
         ..DqnConfig::default()
     };
     let mut config = config;
@@ -515,7 +519,7 @@ fn run_driving(
             }
         };
         if config.target_update_unit == TargetUpdateUnit::Manual
-            && (ep + 1) % args.target_update_interval.max(1) == 0
+            && (ep + 1) % args.target_update_interval == 0
         {
             agent.update_target()?;
         }

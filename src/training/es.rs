@@ -89,6 +89,9 @@ impl EsConfig {
         if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
             bail!("switch_margin must be in [0, 1], got {m}");
         }
+        if self.threads == 0 || self.threads > 4096 {
+            bail!("threads must be in 1..=4096, got {}", self.threads);
+        }
         if self.population == 0 || self.population > 10_000 {
             bail!("population must be in 1..=10000, got {}", self.population);
         }
@@ -234,7 +237,7 @@ pub fn es_finetune(
         ..cfg.env
     };
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.threads.max(1))
+        .num_threads(cfg.threads)
         .build()?;
     let mut theta = flatten(init, cfg.layers);
     let (mut m, mut v) = (vec![0.0; theta.len()], vec![0.0; theta.len()]);

@@ -124,6 +124,9 @@ impl ImitationConfig {
         if self.scenarios.is_empty() {
             bail!("scenarios must not be empty");
         }
+        if self.threads == 0 || self.threads > 4096 {
+            bail!("threads must be in 1..=4096, got {}", self.threads);
+        }
         let (n_hat, m_hat) = (self.scenarios[0].env.n_hat, self.scenarios[0].env.m_hat);
         for (k, s) in self.scenarios.iter().enumerate() {
             s.env.validate()?;
@@ -469,7 +472,7 @@ pub fn imitate(
     let mut adam = Adam::new(&params, cfg.learning_rate);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(cfg.threads.max(1))
+        .num_threads(cfg.threads)
         .build()?;
     let mut data = Demonstrations {
         obs_dim: shape[0],

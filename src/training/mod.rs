@@ -702,6 +702,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     }
     let obs_dim = cfg.observation_len();
     let reward_scale = args.reward_scale.unwrap_or(1.0 / args.nw as f64);
+    if args.target_update_interval == 0 {
+        anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
+    }
     let config = DqnConfig {
         learning_rate: args.learning_rate,
         buffer_size: args.buffer_size,
@@ -741,7 +744,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 anyhow::bail!("unknown --target-update-unit '{other}' (episodes or gradient-steps)")
             }
         },
-        target_update_interval: args.target_update_interval.max(1) as usize,
+        target_update_interval: usize::try_from(args.target_update_interval).map_err(|_| {
+            anyhow::anyhow!("--target-update-interval does not fit this machine's usize")
+        })?,
         ..DqnConfig::default()
     };
     let mut config = config;
@@ -985,7 +990,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
             }
         };
         if config.target_update_unit == TargetUpdateUnit::Manual
-            && (ep + 1) % args.target_update_interval.max(1) == 0
+            && (ep + 1) % args.target_update_interval == 0
         {
             agent.update_target()?;
         }

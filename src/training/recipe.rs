@@ -705,7 +705,9 @@ pub fn run(
     resume: bool,
     stop: &StopSignal,
 ) -> anyhow::Result<Vec<Option<StageReport>>> {
-    let jobs = jobs.max(1);
+    if jobs == 0 {
+        anyhow::bail!("jobs must be >= 1 (stages run at once), got 0");
+    }
     let names: HashSet<&str> = stages.iter().map(|s| s.name.as_str()).collect();
     for s in stages {
         if let Some(n) = s.needs.iter().find(|n| !names.contains(n.as_str())) {
