@@ -41,8 +41,8 @@ use super::{
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
-    DrivingConfig, DrivingEnv, EpisodeRecord, FirstVisible, MlpDriver, Scenario, ValidationConfig,
-    episode_rng, protocol::driving_training_ics, validate,
+    DrivingConfig, DrivingEnv, DrivingReward, EpisodeRecord, FirstVisible, MlpDriver, Scenario,
+    ValidationConfig, episode_rng, protocol::driving_training_ics, validate,
 };
 use crate::plot::{BLUE, Figure, Series, moving_average};
 use crate::policy::SelectorKind;
@@ -98,6 +98,17 @@ pub struct DrivingArgs {
     /// gradient-steps (the paper authors' agent: every 1000 learning steps).
     #[arg(long, default_value = "episodes")]
     pub target_update_unit: String,
+    /// Reward weight on the herder–target distance |T − H| (default 0.5: the paper's k1 as its
+    /// text and the authors' code place it; the paper's equation puts k1 on |T| instead, the
+    /// reading `--herder-target-weight 1 --target-goal-weight 0.5`).
+    #[arg(long)]
+    #[serde(default)]
+    pub herder_target_weight: Option<f64>,
+    /// Reward weight on the target–goal distance |T| (default 1, the paper's k2 as its text
+    /// places it).
+    #[arg(long)]
+    #[serde(default)]
+    pub target_goal_weight: Option<f64>,
     /// Optimiser, replay sampling, ε clock.
     #[command(flatten)]
     #[serde(flatten)]
@@ -318,6 +329,16 @@ fn run_driving(
         },
         target_ic: InitialCondition::Square {
             half_width: model.l,
+        },
+        reward: {
+            let d = DrivingReward::default();
+            DrivingReward {
+                herder_target_distance: args
+                    .herder_target_weight
+                    .unwrap_or(d.herder_target_distance),
+                target_goal_distance: args.target_goal_weight.unwrap_or(d.target_goal_distance),
+                ..d
+            }
         },
         ..DrivingConfig::default()
     };
