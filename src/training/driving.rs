@@ -340,7 +340,6 @@ fn run_driving(
                 ..d
             }
         },
-        ..DrivingConfig::default()
     };
     // The greedy evaluations' scenarios, with the same model.
     let with_model = |mut c: crate::env::EnvConfig| {
