@@ -114,6 +114,35 @@ pub fn prepare_out_dir(dir: &std::path::Path, force: bool) -> anyhow::Result<()>
     }
 }
 
+/// Runs `run` with `dir` prepared by [`prepare_out_dir`]; if `run` fails and `dir` did not
+/// exist before and is still empty (e.g. a flag refused before anything was written), `dir`
+/// is removed again, so a refused command leaves no empty `--out` behind.
+///
+/// ```
+/// use shepherd_rl::cli::with_out_dir;
+/// let dir = std::env::temp_dir().join(format!("shepherd-rl-with-out-{}", std::process::id()));
+/// std::fs::remove_dir_all(&dir).ok();
+/// let r: anyhow::Result<()> = with_out_dir(&dir, false, || anyhow::bail!("refused"));
+/// assert!(r.is_err() && !dir.exists());
+/// with_out_dir(&dir, false, || Ok(std::fs::write(dir.join("a"), "1")?)).unwrap();
+/// assert!(dir.join("a").exists());
+/// std::fs::remove_dir_all(&dir).ok();
+/// ```
+pub fn with_out_dir<T>(
+    dir: &std::path::Path,
+    force: bool,
+    run: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let created = !dir.exists();
+    prepare_out_dir(dir, force)?;
+    let result = run();
+    if result.is_err() && created {
+        // Removes nothing but an empty directory: a run that wrote a file keeps it.
+        std::fs::remove_dir(dir).ok();
+    }
+    result
+}
+
 /// A number for a summary line with `decimals` digits, or "–" when there is nothing to report
 /// (NaN, e.g. the mean settling time of a run without a success).
 ///

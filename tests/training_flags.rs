@@ -403,3 +403,163 @@ fn shorter_run_is_prefix(herders: &str) {
     }
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn driving_evaluations_on_two_threads_give_the_same_run() {
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvthreads-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let run = |threads: &str| {
+        let out = tmp.join(format!("threads-{threads}"));
+        let args = DrivingArgs::parse_from([
+            "train_driving",
+            "--episodes",
+            "4",
+            "--horizon",
+            "300",
+            "--learning-starts",
+            "100",
+            "--batch-size",
+            "8",
+            "--per-quadrant",
+            "0",
+            "--eval-every",
+            "2",
+            "--eval-episodes",
+            "6",
+            "--eval-threads",
+            threads,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        train_driving(&args, &StopSignal::never()).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+        (
+            std::fs::read(out.join("driving.safetensors")).unwrap(),
+            json["evaluations"].clone(),
+        )
+    };
+    let (net1, evals1) = run("1");
+    let (net2, evals2) = run("2");
+    assert_eq!(evals1.as_array().map(|a| a.len()), Some(2), "{evals1}");
+    assert_eq!(evals1, evals2, "the same evaluations on two threads");
+    assert_eq!(net1, net2, "the same selected network on two threads");
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn a_refused_trainer_leaves_no_empty_out() {
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-refused-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let out = tmp.join("never");
+    let args = DrivingArgs::parse_from([
+        "train_driving",
+        "--target-update-interval",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let e = train_driving(&args, &StopSignal::never())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--target-update-interval"), "{e}");
+    assert!(!out.exists(), "a refused run removes the --out it created");
+    // An --out that existed before is left in place, empty as it was.
+    std::fs::create_dir_all(&out).unwrap();
+    assert!(train_driving(&args, &StopSignal::never()).is_err());
+    assert!(out.is_dir());
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-bestavg-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let argv = |out: &std::path::Path, eval_every: &'static str| {
+        vec![
+            "train_cooperative".to_string(),
+            "--herders".into(),
+            "2".into(),
+            "--episodes".into(),
+            "8".into(),
+            "--horizon".into(),
+            "300".into(),
+            "--nw".into(),
+            "20".into(),
+            "--learning-starts".into(),
+            "10".into(),
+            "--batch-size".into(),
+            "8".into(),
+            "--eval-every".into(),
+            eval_every.into(),
+            "--keep-best-training-average".into(),
+            "3".into(),
+            "--out".into(),
+            out.to_str().unwrap().to_string(),
+        ]
+    };
+    let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
+    let out = tmp.join("run");
+    train_selection(&SelectionArgs::parse_from(argv(&out, "0")), driver.clone()).unwrap();
+    // The moving average of the last 3 episodes' cumulative rewards (fewer at the start),
+    // recomputed from episodes.csv: the first episode where it is highest is the one kept.
+    let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "cumulative_reward")
+        .unwrap();
+    let rewards: Vec<f64> = lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rewards.len(), 8);
+    let mut best = (0usize, f64::NEG_INFINITY);
+    for i in 0..rewards.len() {
+        let w = &rewards[i.saturating_sub(2)..=i];
+        let mean = w.iter().sum::<f64>() / w.len() as f64;
+        if mean > best.1 {
+            best = (i + 1, mean);
+        }
+    }
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        json["best_eval_episode"].as_u64(),
+        Some(best.0 as u64),
+        "{json}"
+    );
+    let kept = json["best_training_average"].as_f64().unwrap();
+    // episodes.csv prints the rewards to 3 decimals.
+    assert!((kept - best.1).abs() <= 1e-3, "{kept} vs {}", best.1);
+    assert!(
+        json["selected"]
+            .as_str()
+            .unwrap()
+            .contains("last 3 training episodes")
+    );
+    assert_eq!(
+        std::fs::read(out.join("cooperative.safetensors"))
+            .unwrap_or_else(|_| std::fs::read(out.join("selection.safetensors")).unwrap()),
+        std::fs::read(out.join("selection-best-so-far.safetensors"))
+            .or_else(|_| std::fs::read(out.join("cooperative-best-so-far.safetensors")))
+            .unwrap()
+    );
+    // With evaluations too there would be two rules: refused, naming both flags.
+    let e = train_selection(
+        &SelectionArgs::parse_from(argv(&tmp.join("two"), "2")),
+        driver,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("--keep-best-training-average") && e.contains("--eval-every"),
+        "{e}"
+    );
+    assert!(!tmp.join("two").exists());
+    std::fs::remove_dir_all(&tmp).ok();
+}

@@ -36,7 +36,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite,
+    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite, one,
     safetensors_bytes, write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
@@ -188,6 +188,12 @@ pub struct DrivingArgs {
     #[arg(long, default_value_t = false)]
     #[serde(default)]
     pub save_every_eval: bool,
+    /// Threads of each greedy evaluation (its episodes are split across them; every episode has
+    /// its own random stream, so the results are the same for any number; 0: all cores, as
+    /// for the selection trainers).
+    #[arg(long, default_value_t = 1)]
+    #[serde(default = "one")]
+    pub eval_threads: usize,
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
@@ -259,8 +265,7 @@ pub struct DrivingRun {
 /// Trains a driving network (a fresh run into `args.out`, refused if it is not empty unless
 /// `args.force`); stops early (like `--max-seconds`) once `stop` is raised.
 pub fn train_driving(args: &DrivingArgs, stop: &StopSignal) -> Result<DrivingRun> {
-    crate::cli::prepare_out_dir(&args.out, args.force)?;
-    run_driving(args, None, stop)
+    crate::cli::with_out_dir(&args.out, args.force, || run_driving(args, None, stop))
 }
 
 /// Continues the driving run in `out` from its latest checkpoint with the run's own
@@ -588,7 +593,7 @@ fn run_driving(
             let v = ValidationConfig {
                 episodes: args.eval_episodes,
                 seed: args.eval_seed,
-                threads: 1,
+                threads: args.eval_threads,
                 ..ValidationConfig::default()
             };
             let v_max_h = env_cfg.model.v_max_h;

@@ -254,6 +254,13 @@ pub struct SelectionArgs {
     /// (n_w = 1) and keep the best one (0 disables; then the last network is the result).
     #[arg(long, default_value_t = 200)]
     pub eval_every: u64,
+    /// Keep instead the network at the episode where the mean cumulative reward of the last W
+    /// training episodes (fewer at the start) was highest, as the paper authors' agent
+    /// template saves its model whenever that average improves (not in the paper, which does
+    /// not say which network it reports; 0 = off; needs `--eval-every 0`).
+    #[arg(long, default_value_t = 0)]
+    #[serde(default)]
+    pub keep_best_training_average: u64,
     /// Episodes per evaluation.
     #[arg(long, default_value_t = 30)]
     pub eval_episodes: u64,
@@ -302,7 +309,7 @@ pub struct SelectionArgs {
 
 // Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
 // arguments lack them.
-fn one() -> usize {
+pub(crate) fn one() -> usize {
     1
 }
 
@@ -353,6 +360,8 @@ pub(crate) fn finite(x: f64) -> Option<f64> {
 
 /// The best greedy evaluation seen so far during a training run, with the network's weights
 /// (safetensors, `net.0`, `net.2`, … names). Ordered by success rate, then by lower mean τ*.
+/// (With `--keep-best-training-average`, `success_rate` holds the training episodes' moving
+/// average of cumulative reward and `settling_time` is ∞.)
 #[derive(Debug, Clone)]
 pub struct BestNetwork {
     /// Training episodes done when it was evaluated.
@@ -607,8 +616,9 @@ pub fn train_selection_until(
     driver_mlp: PlainMlp,
     stop: &StopSignal,
 ) -> anyhow::Result<SelectionRun> {
-    crate::cli::prepare_out_dir(&args.out, args.force)?;
-    run_selection(args, driver_mlp, None, stop)
+    crate::cli::with_out_dir(&args.out, args.force, || {
+        run_selection(args, driver_mlp, None, stop)
+    })
 }
 
 /// Continues the run in `out` from its latest checkpoint ([`Checkpoints`]) with the run's
@@ -760,6 +770,67 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         obs.iter_mut().flatten().for_each(|x| *x *= scale);
         obs
     };
+    let mut eval_cfg = EnvConfig {
+        selection_window: 1,
+        herders: args.eval_herders.unwrap_or(cfg.herders),
+        targets: args.eval_targets.unwrap_or(cfg.targets),
+        horizon: args.eval_horizon.unwrap_or(cfg.horizon),
+        ..cfg
+    };
+    if let Some(radius) = args.eval_ic_radius {
+        eval_cfg.set_disc_radius(radius);
+    }
+    eval_cfg.validate()?;
+    if args.sticky && args.eval_switch_margin.is_some() {
+        anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
+    }
+    if args.keep_best_training_average > 0 && args.eval_every > 0 {
+        anyhow::bail!(
+            "--keep-best-training-average and --eval-every {} are two ways of choosing the \
+             result; give --eval-every 0 with it",
+            args.eval_every
+        );
+    }
+    // Which per-herder reward feeds the learner: None = the global one.
+    let per_herder_reward = match args.reward.as_str() {
+        "global" => None,
+        "sensed" => Some(OwnReward::Sensed),
+        "cell" => Some(OwnReward::Cell),
+        "impulse" => Some(OwnReward::Impulse),
+        "straggler-impulse" => Some(OwnReward::StragglerImpulse),
+        other => anyhow::bail!(
+            "unknown --reward '{other}' (global, sensed, cell, impulse or straggler-impulse)"
+        ),
+    };
+    // The frozen behaviour of --behaviour-init-episodes: a network (it takes raw positions) or a
+    // heuristic selector.
+    let behaviour = if args.behaviour_init_episodes > 0 {
+        let m = args.behaviour_switch_margin;
+        if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
+            anyhow::bail!("--behaviour-switch-margin must be in [0, 1], got {m}");
+        }
+        if args.sticky {
+            anyhow::bail!("--behaviour-init-episodes and --sticky are two different rules");
+        }
+        match (&args.behaviour_selector, &args.init) {
+            (Some(name), _) => Some(Behaviour::Rule(
+                crate::policy::selectors::SelectorKind::parse(name)?.build(args.seed),
+            )),
+            (None, Some(p)) => Some(Behaviour::Net(
+                PlainMlp::from_safetensors_file(p)?.with_input_scale(1.0 / scale)?,
+            )),
+            (None, None) => anyhow::bail!(
+                "--behaviour-init-episodes needs --init (the network to act with) or --behaviour-selector"
+            ),
+        }
+    } else {
+        if args.behaviour_selector.is_some() {
+            anyhow::bail!("--behaviour-selector needs --behaviour-init-episodes");
+        }
+        None
+    };
+    let mut behaviour = behaviour;
+    // Every flag is checked above: nothing is written into --out before.
     let ckpts = Checkpoints::of(&args.out);
     let csv_path = args.out.join("episodes.csv");
     let mut agent;
@@ -840,59 +911,6 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         state.wall_s = wall_s;
         BestNetwork::save_checkpoint(&ckpts, state.episodes_done, agent, &*state, best)
     };
-    let mut eval_cfg = EnvConfig {
-        selection_window: 1,
-        herders: args.eval_herders.unwrap_or(cfg.herders),
-        targets: args.eval_targets.unwrap_or(cfg.targets),
-        horizon: args.eval_horizon.unwrap_or(cfg.horizon),
-        ..cfg
-    };
-    if let Some(radius) = args.eval_ic_radius {
-        eval_cfg.set_disc_radius(radius);
-    }
-    eval_cfg.validate()?;
-    if args.sticky && args.eval_switch_margin.is_some() {
-        anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
-    }
-    // Which per-herder reward feeds the learner: None = the global one.
-    let per_herder_reward = match args.reward.as_str() {
-        "global" => None,
-        "sensed" => Some(OwnReward::Sensed),
-        "cell" => Some(OwnReward::Cell),
-        "impulse" => Some(OwnReward::Impulse),
-        "straggler-impulse" => Some(OwnReward::StragglerImpulse),
-        other => anyhow::bail!(
-            "unknown --reward '{other}' (global, sensed, cell, impulse or straggler-impulse)"
-        ),
-    };
-    // The frozen behaviour of --behaviour-init-episodes: a network (it takes raw positions) or a
-    // heuristic selector.
-    let behaviour = if args.behaviour_init_episodes > 0 {
-        let m = args.behaviour_switch_margin;
-        if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
-            anyhow::bail!("--behaviour-switch-margin must be in [0, 1], got {m}");
-        }
-        if args.sticky {
-            anyhow::bail!("--behaviour-init-episodes and --sticky are two different rules");
-        }
-        match (&args.behaviour_selector, &args.init) {
-            (Some(name), _) => Some(Behaviour::Rule(
-                crate::policy::selectors::SelectorKind::parse(name)?.build(args.seed),
-            )),
-            (None, Some(p)) => Some(Behaviour::Net(
-                PlainMlp::from_safetensors_file(p)?.with_input_scale(1.0 / scale)?,
-            )),
-            (None, None) => anyhow::bail!(
-                "--behaviour-init-episodes needs --init (the network to act with) or --behaviour-selector"
-            ),
-        }
-    } else {
-        if args.behaviour_selector.is_some() {
-            anyhow::bail!("--behaviour-selector needs --behaviour-init-episodes");
-        }
-        None
-    };
-    let mut behaviour = behaviour;
     for ep in state.episodes_done..args.episodes {
         if args
             .max_seconds
@@ -1012,6 +1030,26 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         state.rewards.push(last.cumulative_reward);
         if let Some(c) = last.cm {
             state.cms.push(c);
+        }
+        if args.keep_best_training_average > 0 {
+            let w = (args.keep_best_training_average as usize).min(state.rewards.len());
+            let recent = &state.rewards[state.rewards.len() - w..];
+            let mean = recent.iter().sum::<f64>() / w as f64;
+            // The template's `avg_score > best_score`: strictly better (the first is kept).
+            if best.as_ref().is_none_or(|b| mean > b.success_rate) {
+                BestNetwork::consider(
+                    &mut best,
+                    ep + 1,
+                    mean,
+                    f64::NAN,
+                    &export(&agent)?,
+                    Some(
+                        &args
+                            .out
+                            .join(format!("{}-best-so-far.safetensors", args.name)),
+                    ),
+                )?;
+            }
         }
         bar.set_message(format!(
             "R {:>10.0} steps {:>5} cm {} succ {:.2} eps {:.4}",
@@ -1141,6 +1179,9 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         weights: String,
         #[serde(flatten)]
         selection: Selection,
+        /// With `--keep-best-training-average`: the selected network's moving average.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        best_training_average: Option<f64>,
         evaluations: &'a [(u64, f64, Option<f64>, Option<f64>)],
         /// Invocations that made the run (1 + the number of `--resume`s).
         invocations: u64,
@@ -1163,13 +1204,29 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: format!("{}.safetensors", args.name),
-        selection: Selection::of(
-            &best,
-            format!(
-                "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training episodes)",
-                args.eval_episodes, args.eval_seed, args.eval_every
-            ),
-        ),
+        selection: if args.keep_best_training_average > 0 {
+            Selection {
+                selected: format!(
+                    "best mean cumulative reward over the last {} training episodes",
+                    args.keep_best_training_average
+                ),
+                best_eval_episode: best.as_ref().map(|b| b.episode),
+                best_eval_success: None,
+                best_eval_settling_time: None,
+            }
+        } else {
+            Selection::of(
+                &best,
+                format!(
+                    "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training \
+                     episodes)",
+                    args.eval_episodes, args.eval_seed, args.eval_every
+                ),
+            )
+        },
+        best_training_average: (args.keep_best_training_average > 0)
+            .then(|| best.as_ref().map(|b| b.success_rate))
+            .flatten(),
         evaluations: &state.evals,
         invocations: state.invocations,
         first_provenance: &state.provenance,
