@@ -563,3 +563,71 @@ fn keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
     assert!(!tmp.join("two").exists());
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn driving_keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvbestavg-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let args = |eval_every: &str, out: &std::path::Path| {
+        DrivingArgs::parse_from([
+            "train_driving",
+            "--episodes",
+            "6",
+            "--horizon",
+            "300",
+            "--learning-starts",
+            "100",
+            "--batch-size",
+            "8",
+            "--per-quadrant",
+            "0",
+            "--eval-every",
+            eval_every,
+            "--keep-best-training-average",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let out = tmp.join("run");
+    train_driving(&args("0", &out), &StopSignal::never()).unwrap();
+    let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "cumulative_reward")
+        .unwrap();
+    let rewards: Vec<f64> = lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rewards.len(), 6);
+    let mut best = (0usize, f64::NEG_INFINITY);
+    for i in 0..rewards.len() {
+        let w = &rewards[i.saturating_sub(1)..=i];
+        let mean = w.iter().sum::<f64>() / w.len() as f64;
+        if mean > best.1 {
+            best = (i + 1, mean);
+        }
+    }
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        json["best_eval_episode"].as_u64(),
+        Some(best.0 as u64),
+        "{json}"
+    );
+    assert!((json["best_training_average"].as_f64().unwrap() - best.1).abs() <= 1e-2);
+    assert_eq!(
+        std::fs::read(out.join("driving.safetensors")).unwrap(),
+        std::fs::read(out.join("driving-best-so-far.safetensors")).unwrap()
+    );
+    let e = train_driving(&args("2", &tmp.join("two")), &StopSignal::never())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("--keep-best-training-average"), "{e}");
+    assert!(!tmp.join("two").exists());
+    std::fs::remove_dir_all(&tmp).ok();
+}

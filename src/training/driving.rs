@@ -172,6 +172,14 @@ pub struct DrivingArgs {
     /// network is the result).
     #[arg(long, default_value_t = 50)]
     pub eval_every: u64,
+    /// Keep instead the network at the episode where the mean cumulative reward of the last W
+    /// training episodes (fewer at the start) was highest, as the paper authors' agent
+    /// template saves its model whenever that average improves (not in the paper, whose
+    /// figure shows "the policy saved at" an episode before its early stop; 0 = off; needs
+    /// `--eval-every 0`).
+    #[arg(long, default_value_t = 0)]
+    #[serde(default)]
+    pub keep_best_training_average: u64,
     /// Episodes per evaluation.
     #[arg(long, default_value_t = 100)]
     pub eval_episodes: u64,
@@ -354,6 +362,13 @@ fn run_driving(
     let mut env = DrivingEnv::new(env_cfg)?;
     if args.target_update_interval == 0 {
         anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
+    }
+    if args.keep_best_training_average > 0 && args.eval_every > 0 {
+        anyhow::bail!(
+            "--keep-best-training-average and --eval-every {} are two ways of choosing the \
+             result; give --eval-every 0 with it",
+            args.eval_every
+        );
     }
     let config = DqnConfig {
         learning_rate: args.learning_rate,
@@ -588,6 +603,22 @@ fn run_driving(
         ));
         bar.inc(1);
         state.rows.push(row);
+        if args.keep_best_training_average > 0 {
+            let w = (args.keep_best_training_average as usize).min(state.rows.len());
+            let recent = &state.rows[state.rows.len() - w..];
+            let mean = recent.iter().map(|r| r.cumulative_reward).sum::<f64>() / w as f64;
+            // The template's `avg_score > best_score`: strictly better (the first is kept).
+            if best.as_ref().is_none_or(|b| mean > b.success_rate) {
+                BestNetwork::consider(
+                    &mut best,
+                    ep + 1,
+                    mean,
+                    f64::NAN,
+                    &agent.to_plain_mlp()?,
+                    Some(&args.out.join("driving-best-so-far.safetensors")),
+                )?;
+            }
+        }
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = agent.to_plain_mlp()?;
             let v = ValidationConfig {
@@ -723,6 +754,9 @@ fn run_driving(
         weights: String,
         #[serde(flatten)]
         selection: Selection,
+        /// With `--keep-best-training-average`: the selected network's moving average.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        best_training_average: Option<f64>,
         evaluations: &'a [(u64, f64, Option<f64>, Option<f64>)],
         /// Invocations that made the run (1 + the number of `--resume`s).
         invocations: u64,
@@ -742,13 +776,28 @@ fn run_driving(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: "driving.safetensors".into(),
-        selection: Selection::of(
-            &best,
-            format!(
-                "best greedy evaluation ({} episodes, seed {}, every {} training episodes)",
-                args.eval_episodes, args.eval_seed, args.eval_every
-            ),
-        ),
+        selection: if args.keep_best_training_average > 0 {
+            Selection {
+                selected: format!(
+                    "best mean cumulative reward over the last {} training episodes",
+                    args.keep_best_training_average
+                ),
+                best_eval_episode: best.as_ref().map(|b| b.episode),
+                best_eval_success: None,
+                best_eval_settling_time: None,
+            }
+        } else {
+            Selection::of(
+                &best,
+                format!(
+                    "best greedy evaluation ({} episodes, seed {}, every {} training episodes)",
+                    args.eval_episodes, args.eval_seed, args.eval_every
+                ),
+            )
+        },
+        best_training_average: (args.keep_best_training_average > 0)
+            .then(|| best.as_ref().map(|b| b.success_rate))
+            .flatten(),
         evaluations: &state.evals,
         invocations: state.invocations,
         first_provenance: &state.provenance,
