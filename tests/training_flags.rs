@@ -505,27 +505,7 @@ fn keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
     let driver = PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap();
     let out = tmp.join("run");
     train_selection(&SelectionArgs::parse_from(argv(&out, "0")), driver.clone()).unwrap();
-    // The moving average of the last 3 episodes' cumulative rewards (fewer at the start),
-    // recomputed from episodes.csv: the first episode where it is highest is the one kept.
-    let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header
-        .iter()
-        .position(|h| *h == "cumulative_reward")
-        .unwrap();
-    let rewards: Vec<f64> = lines
-        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
-        .collect();
-    assert_eq!(rewards.len(), 8);
-    let mut best = (0usize, f64::NEG_INFINITY);
-    for i in 0..rewards.len() {
-        let w = &rewards[i.saturating_sub(2)..=i];
-        let mean = w.iter().sum::<f64>() / w.len() as f64;
-        if mean > best.1 {
-            best = (i + 1, mean);
-        }
-    }
+    let best = best_moving_average(&out.join("episodes.csv"), 3, 8);
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(
@@ -593,25 +573,7 @@ fn driving_keep_best_training_average_keeps_the_network_of_the_best_moving_avera
     };
     let out = tmp.join("run");
     train_driving(&args("0", &out), &StopSignal::never()).unwrap();
-    let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header
-        .iter()
-        .position(|h| *h == "cumulative_reward")
-        .unwrap();
-    let rewards: Vec<f64> = lines
-        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
-        .collect();
-    assert_eq!(rewards.len(), 6);
-    let mut best = (0usize, f64::NEG_INFINITY);
-    for i in 0..rewards.len() {
-        let w = &rewards[i.saturating_sub(1)..=i];
-        let mean = w.iter().sum::<f64>() / w.len() as f64;
-        if mean > best.1 {
-            best = (i + 1, mean);
-        }
-    }
+    let best = best_moving_average(&out.join("episodes.csv"), 2, 6);
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(
@@ -630,4 +592,30 @@ fn driving_keep_best_training_average_keeps_the_network_of_the_best_moving_avera
     assert!(e.contains("--keep-best-training-average"), "{e}");
     assert!(!tmp.join("two").exists());
     std::fs::remove_dir_all(&tmp).ok();
+}
+
+/// The moving average of the last `w` episodes' cumulative rewards (fewer at the start),
+/// recomputed from a run's `episodes.csv` of `episodes` rows: the first episode (1-based) where
+/// it is highest, and that mean (the network a `--keep-best-training-average w` run keeps).
+fn best_moving_average(csv: &std::path::Path, w: usize, episodes: usize) -> (usize, f64) {
+    let csv = std::fs::read_to_string(csv).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "cumulative_reward")
+        .unwrap();
+    let rewards: Vec<f64> = lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(rewards.len(), episodes);
+    let mut best = (0usize, f64::NEG_INFINITY);
+    for i in 0..rewards.len() {
+        let recent = &rewards[(i + 1).saturating_sub(w)..=i];
+        let mean = recent.iter().sum::<f64>() / recent.len() as f64;
+        if mean > best.1 {
+            best = (i + 1, mean);
+        }
+    }
+    best
 }

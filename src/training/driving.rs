@@ -36,8 +36,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    BestNetwork, BestRecord, ResumeArgs, Selection, check_resumed_config, finite, one,
-    safetensors_bytes, write_result,
+    BestNetwork, BestRecord, ResumeArgs, Selection, TrainingAverage, check_resumed_config, finite,
+    one, safetensors_bytes, write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -363,13 +363,7 @@ fn run_driving(
     if args.target_update_interval == 0 {
         anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
     }
-    if args.keep_best_training_average > 0 && args.eval_every > 0 {
-        anyhow::bail!(
-            "--keep-best-training-average and --eval-every {} are two ways of choosing the \
-             result; give --eval-every 0 with it",
-            args.eval_every
-        );
-    }
+    let training_average = TrainingAverage::new(args.keep_best_training_average, args.eval_every)?;
     let config = DqnConfig {
         learning_rate: args.learning_rate,
         buffer_size: args.buffer_size,
@@ -603,21 +597,14 @@ fn run_driving(
         ));
         bar.inc(1);
         state.rows.push(row);
-        if args.keep_best_training_average > 0 {
-            let w = (args.keep_best_training_average as usize).min(state.rows.len());
-            let recent = &state.rows[state.rows.len() - w..];
-            let mean = recent.iter().map(|r| r.cumulative_reward).sum::<f64>() / w as f64;
-            // The template's `avg_score > best_score`: strictly better (the first is kept).
-            if best.as_ref().is_none_or(|b| mean > b.success_rate) {
-                BestNetwork::consider(
-                    &mut best,
-                    ep + 1,
-                    mean,
-                    f64::NAN,
-                    &agent.to_plain_mlp()?,
-                    Some(&args.out.join("driving-best-so-far.safetensors")),
-                )?;
-            }
+        if let Some(rule) = &training_average {
+            rule.consider(
+                &mut best,
+                ep + 1,
+                state.rows.iter().map(|r| r.cumulative_reward),
+                || Ok(agent.to_plain_mlp()?),
+                &args.out.join("driving-best-so-far.safetensors"),
+            )?;
         }
         if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
             let mlp = agent.to_plain_mlp()?;
@@ -776,16 +763,8 @@ fn run_driving(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: "driving.safetensors".into(),
-        selection: if args.keep_best_training_average > 0 {
-            Selection {
-                selected: format!(
-                    "best mean cumulative reward over the last {} training episodes",
-                    args.keep_best_training_average
-                ),
-                best_eval_episode: best.as_ref().map(|b| b.episode),
-                best_eval_success: None,
-                best_eval_settling_time: None,
-            }
+        selection: if let Some(rule) = &training_average {
+            rule.selection(&best)
         } else {
             Selection::of(
                 &best,
@@ -795,9 +774,7 @@ fn run_driving(
                 ),
             )
         },
-        best_training_average: (args.keep_best_training_average > 0)
-            .then(|| best.as_ref().map(|b| b.success_rate))
-            .flatten(),
+        best_training_average: TrainingAverage::kept(training_average, &best),
         evaluations: &state.evals,
         invocations: state.invocations,
         first_provenance: &state.provenance,

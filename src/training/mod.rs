@@ -509,6 +509,73 @@ impl Selection {
     }
 }
 
+/// `--keep-best-training-average W`: the result is the network at the episode where the mean
+/// cumulative reward of the last W training episodes (fewer at the start) was highest, as the
+/// paper authors' agent template saves its model whenever that average improves. The kept
+/// network is a [`BestNetwork`] whose `success_rate` holds that mean.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct TrainingAverage {
+    window: u64,
+}
+
+impl TrainingAverage {
+    /// The rule for `window` (0: off), refused beside evaluations (`eval_every > 0`), which
+    /// would be a second way of choosing the result.
+    pub(crate) fn new(window: u64, eval_every: u64) -> anyhow::Result<Option<Self>> {
+        if window > 0 && eval_every > 0 {
+            anyhow::bail!(
+                "--keep-best-training-average and --eval-every {eval_every} are two ways of \
+                 choosing the result; give --eval-every 0 with it"
+            );
+        }
+        Ok((window > 0).then_some(TrainingAverage { window }))
+    }
+
+    /// After episode `episode` (1-based), with every episode's cumulative reward so far in
+    /// `rewards`: keeps the network (`mlp`, built only then) in `best` and writes it to
+    /// `save_to` if the mean of the last W beats the kept one's (strictly: the template's
+    /// `avg_score > best_score`).
+    pub(crate) fn consider<I>(
+        &self,
+        best: &mut Option<BestNetwork>,
+        episode: u64,
+        rewards: I,
+        mlp: impl FnOnce() -> anyhow::Result<PlainMlp>,
+        save_to: &Path,
+    ) -> anyhow::Result<()>
+    where
+        I: DoubleEndedIterator<Item = f64> + ExactSizeIterator,
+    {
+        let w = (self.window as usize).min(rewards.len());
+        if w == 0 {
+            return Ok(());
+        }
+        let mean = rewards.rev().take(w).sum::<f64>() / w as f64;
+        if best.as_ref().is_none_or(|b| mean > b.success_rate) {
+            BestNetwork::consider(best, episode, mean, f64::NAN, &mlp()?, Some(save_to))?;
+        }
+        Ok(())
+    }
+
+    /// The sidecar's description of the kept network.
+    pub(crate) fn selection(&self, best: &Option<BestNetwork>) -> Selection {
+        Selection {
+            selected: format!(
+                "best mean cumulative reward over the last {} training episodes",
+                self.window
+            ),
+            best_eval_episode: best.as_ref().map(|b| b.episode),
+            best_eval_success: None,
+            best_eval_settling_time: None,
+        }
+    }
+
+    /// The kept network's moving average, for the sidecar.
+    pub(crate) fn kept(rule: Option<Self>, best: &Option<BestNetwork>) -> Option<f64> {
+        rule.and(best.as_ref().map(|b| b.success_rate))
+    }
+}
+
 /// Writes a run's result: the selected network (`best`'s weights, else the last network's
 /// safetensors bytes `last_weights`) as `<out>/<name>.safetensors`, the sidecar `json` as `<out>/run.json`,
 /// and with `ship_to` both again as `<dir>/<name>.safetensors` + `<dir>/<name>.json`.
@@ -784,13 +851,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     if args.sticky && args.eval_switch_margin.is_some() {
         anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
     }
-    if args.keep_best_training_average > 0 && args.eval_every > 0 {
-        anyhow::bail!(
-            "--keep-best-training-average and --eval-every {} are two ways of choosing the \
-             result; give --eval-every 0 with it",
-            args.eval_every
-        );
-    }
+    let training_average = TrainingAverage::new(args.keep_best_training_average, args.eval_every)?;
     // Which per-herder reward feeds the learner: None = the global one.
     let per_herder_reward = match args.reward.as_str() {
         "global" => None,
@@ -1031,25 +1092,16 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         if let Some(c) = last.cm {
             state.cms.push(c);
         }
-        if args.keep_best_training_average > 0 {
-            let w = (args.keep_best_training_average as usize).min(state.rewards.len());
-            let recent = &state.rewards[state.rewards.len() - w..];
-            let mean = recent.iter().sum::<f64>() / w as f64;
-            // The template's `avg_score > best_score`: strictly better (the first is kept).
-            if best.as_ref().is_none_or(|b| mean > b.success_rate) {
-                BestNetwork::consider(
-                    &mut best,
-                    ep + 1,
-                    mean,
-                    f64::NAN,
-                    &export(&agent)?,
-                    Some(
-                        &args
-                            .out
-                            .join(format!("{}-best-so-far.safetensors", args.name)),
-                    ),
-                )?;
-            }
+        if let Some(rule) = &training_average {
+            rule.consider(
+                &mut best,
+                ep + 1,
+                state.rewards.iter().copied(),
+                || export(&agent),
+                &args
+                    .out
+                    .join(format!("{}-best-so-far.safetensors", args.name)),
+            )?;
         }
         bar.set_message(format!(
             "R {:>10.0} steps {:>5} cm {} succ {:.2} eps {:.4}",
@@ -1204,16 +1256,8 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: format!("{}.safetensors", args.name),
-        selection: if args.keep_best_training_average > 0 {
-            Selection {
-                selected: format!(
-                    "best mean cumulative reward over the last {} training episodes",
-                    args.keep_best_training_average
-                ),
-                best_eval_episode: best.as_ref().map(|b| b.episode),
-                best_eval_success: None,
-                best_eval_settling_time: None,
-            }
+        selection: if let Some(rule) = &training_average {
+            rule.selection(&best)
         } else {
             Selection::of(
                 &best,
@@ -1224,9 +1268,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 ),
             )
         },
-        best_training_average: (args.keep_best_training_average > 0)
-            .then(|| best.as_ref().map(|b| b.success_rate))
-            .flatten(),
+        best_training_average: TrainingAverage::kept(training_average, &best),
         evaluations: &state.evals,
         invocations: state.invocations,
         first_provenance: &state.provenance,
