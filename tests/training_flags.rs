@@ -267,29 +267,20 @@ fn greedy_evaluations_in_lockstep_or_on_two_threads_give_the_same_run() {
 #[test]
 fn driving_save_every_eval_keeps_each_evaluated_network() {
     use shepherd_rl::resume::StopSignal;
-    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    use shepherd_rl::training::driving::train_driving;
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvsave-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
-    let args = DrivingArgs::parse_from([
-        "train_driving",
-        "--episodes",
+    let args = tiny_driving_args(
+        &tmp,
         "4",
-        "--horizon",
-        "300",
-        "--learning-starts",
-        "100",
-        "--batch-size",
-        "8",
-        "--per-quadrant",
-        "0",
-        "--eval-every",
-        "2",
-        "--eval-episodes",
-        "3",
-        "--save-every-eval",
-        "--out",
-        tmp.to_str().unwrap(),
-    ]);
+        &[
+            "--eval-every",
+            "2",
+            "--eval-episodes",
+            "3",
+            "--save-every-eval",
+        ],
+    );
     train_driving(&args, &StopSignal::never()).unwrap();
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(tmp.join("run.json")).unwrap()).unwrap();
@@ -407,32 +398,23 @@ fn shorter_run_is_prefix(herders: &str) {
 #[test]
 fn driving_evaluations_on_two_threads_give_the_same_run() {
     use shepherd_rl::resume::StopSignal;
-    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    use shepherd_rl::training::driving::train_driving;
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvthreads-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
     let run = |threads: &str| {
         let out = tmp.join(format!("threads-{threads}"));
-        let args = DrivingArgs::parse_from([
-            "train_driving",
-            "--episodes",
+        let args = tiny_driving_args(
+            &out,
             "4",
-            "--horizon",
-            "300",
-            "--learning-starts",
-            "100",
-            "--batch-size",
-            "8",
-            "--per-quadrant",
-            "0",
-            "--eval-every",
-            "2",
-            "--eval-episodes",
-            "6",
-            "--eval-threads",
-            threads,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+            &[
+                "--eval-every",
+                "2",
+                "--eval-episodes",
+                "6",
+                "--eval-threads",
+                threads,
+            ],
+        );
         train_driving(&args, &StopSignal::never()).unwrap();
         let json: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
@@ -547,29 +529,20 @@ fn keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
 #[test]
 fn driving_keep_best_training_average_keeps_the_network_of_the_best_moving_average() {
     use shepherd_rl::resume::StopSignal;
-    use shepherd_rl::training::driving::{DrivingArgs, train_driving};
+    use shepherd_rl::training::driving::train_driving;
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvbestavg-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
     let args = |eval_every: &str, out: &std::path::Path| {
-        DrivingArgs::parse_from([
-            "train_driving",
-            "--episodes",
+        tiny_driving_args(
+            out,
             "6",
-            "--horizon",
-            "300",
-            "--learning-starts",
-            "100",
-            "--batch-size",
-            "8",
-            "--per-quadrant",
-            "0",
-            "--eval-every",
-            eval_every,
-            "--keep-best-training-average",
-            "2",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+            &[
+                "--eval-every",
+                eval_every,
+                "--keep-best-training-average",
+                "2",
+            ],
+        )
     };
     let out = tmp.join("run");
     train_driving(&args("0", &out), &StopSignal::never()).unwrap();
@@ -618,4 +591,29 @@ fn best_moving_average(csv: &std::path::Path, w: usize, episodes: usize) -> (usi
         }
     }
     best
+}
+
+/// A short `train_driving` run's arguments into `out`: `episodes` episodes of 300 steps, learning
+/// from the 100th transition in minibatches of 8, no early stop, then `extra`.
+fn tiny_driving_args(
+    out: &std::path::Path,
+    episodes: &str,
+    extra: &[&str],
+) -> shepherd_rl::training::driving::DrivingArgs {
+    let mut argv = vec![
+        "train_driving",
+        "--episodes",
+        episodes,
+        "--horizon",
+        "300",
+        "--learning-starts",
+        "100",
+        "--batch-size",
+        "8",
+        "--per-quadrant",
+        "0",
+    ];
+    argv.extend_from_slice(extra);
+    argv.extend_from_slice(&["--out", out.to_str().unwrap()]);
+    shepherd_rl::training::driving::DrivingArgs::parse_from(argv)
 }

@@ -763,17 +763,12 @@ fn run_driving(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: "driving.safetensors".into(),
-        selection: if let Some(rule) = &training_average {
-            rule.selection(&best)
-        } else {
-            Selection::of(
-                &best,
-                format!(
-                    "best greedy evaluation ({} episodes, seed {}, every {} training episodes)",
-                    args.eval_episodes, args.eval_seed, args.eval_every
-                ),
+        selection: TrainingAverage::selection(training_average, &best, || {
+            format!(
+                "best greedy evaluation ({} episodes, seed {}, every {} training episodes)",
+                args.eval_episodes, args.eval_seed, args.eval_every
             )
-        },
+        }),
         best_training_average: TrainingAverage::kept(training_average, &best),
         evaluations: &state.evals,
         invocations: state.invocations,

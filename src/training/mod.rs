@@ -557,16 +557,24 @@ impl TrainingAverage {
         Ok(())
     }
 
-    /// The sidecar's description of the kept network.
-    pub(crate) fn selection(&self, best: &Option<BestNetwork>) -> Selection {
-        Selection {
-            selected: format!(
-                "best mean cumulative reward over the last {} training episodes",
-                self.window
-            ),
-            best_eval_episode: best.as_ref().map(|b| b.episode),
-            best_eval_success: None,
-            best_eval_settling_time: None,
+    /// The sidecar's description of the result: under `rule`, the kept network; without it
+    /// [`Selection::of`] `best` as `evaluated` describes its evaluations.
+    pub(crate) fn selection(
+        rule: Option<Self>,
+        best: &Option<BestNetwork>,
+        evaluated: impl FnOnce() -> String,
+    ) -> Selection {
+        match rule {
+            Some(rule) => Selection {
+                selected: format!(
+                    "best mean cumulative reward over the last {} training episodes",
+                    rule.window
+                ),
+                best_eval_episode: best.as_ref().map(|b| b.episode),
+                best_eval_success: None,
+                best_eval_settling_time: None,
+            },
+            None => Selection::of(best, evaluated()),
         }
     }
 
@@ -865,7 +873,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     };
     // The frozen behaviour of --behaviour-init-episodes: a network (it takes raw positions) or a
     // heuristic selector.
-    let behaviour = if args.behaviour_init_episodes > 0 {
+    let mut behaviour = if args.behaviour_init_episodes > 0 {
         let m = args.behaviour_switch_margin;
         if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
             anyhow::bail!("--behaviour-switch-margin must be in [0, 1], got {m}");
@@ -890,7 +898,6 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         }
         None
     };
-    let mut behaviour = behaviour;
     // Every flag is checked above: nothing is written into --out before.
     let ckpts = Checkpoints::of(&args.out);
     let csv_path = args.out.join("episodes.csv");
@@ -1256,18 +1263,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         gradient_steps: agent.num_updates(),
         wall_s,
         weights: format!("{}.safetensors", args.name),
-        selection: if let Some(rule) = &training_average {
-            rule.selection(&best)
-        } else {
-            Selection::of(
-                &best,
-                format!(
-                    "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training \
-                     episodes)",
-                    args.eval_episodes, args.eval_seed, args.eval_every
-                ),
+        selection: TrainingAverage::selection(training_average, &best, || {
+            format!(
+                "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training episodes)",
+                args.eval_episodes, args.eval_seed, args.eval_every
             )
-        },
+        }),
         best_training_average: TrainingAverage::kept(training_average, &best),
         evaluations: &state.evals,
         invocations: state.invocations,

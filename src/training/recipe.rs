@@ -208,9 +208,8 @@ pub fn shipped_with(
     let mut stages = vec![
         // Driving (nothing runs beside this chain, so its greedy evaluations take both cores:
         // the same results as one): stage 1 from random initialisation, stage 2 on a wider
-        // domain, a
-        // refinement that keeps a network every 10 episodes, two means of its checkpoints
-        // (episodes 100-300 and 150-300), and of those the one with fewer failures in 10,000
+        // domain, a refinement that keeps a network every 10 episodes, two means of its
+        // checkpoints (episodes 100-300 and 150-300), and of those the one with fewer failures in 10,000
         // 1h1t episodes: far fewer failures, on two training trajectories, than the earlier
         // mean of stage 2 and the refinement's best (docs/REPRODUCTION.md §3, session 16).
         stage(
