@@ -6,7 +6,8 @@
 //! ```
 //!
 //! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
-//! line), so `--resume` takes neither `--recipe`, `--selection-driver`, `--seed` nor `--quick`.
+//! line), so `--resume` takes neither `--recipe`, `--selection-driver`,
+//! `--paper-gradient-step-per`, `--seed` nor `--quick`.
 //! `--seed K` adds K to every trainer's seed (`recipe::shift_training_seeds`): the same recipe
 //! from another random initialisation, validated on the same Table seeds.
 //!
@@ -28,8 +29,10 @@
 //!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
-//! RMSprop, MSE, target copies every 1000 gradient steps, linear ε per gradient step, no
-//! cooperation shaping, no averaging, the last network of each run.
+//! RMSprop, MSE, target copies every 1000 gradient steps, linear ε per gradient step, one
+//! gradient step per decision of the herders (`--paper-gradient-step-per transition`: one per
+//! herder transition, the recipe until session 26), no cooperation shaping, no averaging, the
+//! last network of each run.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -74,6 +77,11 @@ struct Args {
     /// [default: chosen].
     #[arg(long, value_enum)]
     selection_driver: Option<recipe::SelectionDriver>,
+    /// The paper recipe's gradient steps, where the paper is silent: one per decision of all
+    /// the herders (`--train-freq 2` at 2h5t) or one per herder transition (the paper recipe
+    /// until session 26) [default: decision].
+    #[arg(long, value_enum)]
+    paper_gradient_step_per: Option<recipe::GradientStepPer>,
     /// Added to every trainer stage's training seed (the recipe's own are 0, 1 and 2): the
     /// same recipe from another random initialisation, validated on the same Table seeds
     /// [default: 0, the recipe as documented].
@@ -155,6 +163,7 @@ fn run() -> Result<()> {
         Some(mut stages) => {
             if args.recipe.is_some()
                 || args.selection_driver.is_some()
+                || args.paper_gradient_step_per.is_some()
                 || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -162,7 +171,8 @@ fn run() -> Result<()> {
             {
                 anyhow::bail!(
                     "--resume follows the plan in {}/recipe.json; drop --recipe, \
-                     --selection-driver, --seed, --quick, --targets and the model's flags",
+                     --selection-driver, --paper-gradient-step-per, --seed, --quick, --targets \
+                     and the model's flags",
                     args.out.display()
                 );
             }
@@ -187,6 +197,9 @@ fn run() -> Result<()> {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
+                "shipped" if args.paper_gradient_step_per.is_some() => {
+                    anyhow::bail!("--paper-gradient-step-per is an option of --recipe paper")
+                }
                 "shipped" => recipe::shipped_with(
                     &args.out,
                     size,
@@ -198,7 +211,14 @@ fn run() -> Result<()> {
                 "paper" if args.selection_driver.is_some() => {
                     anyhow::bail!("--selection-driver is an option of --recipe shipped")
                 }
-                "paper" => recipe::paper(&args.out, size, &pass)?,
+                "paper" => recipe::paper_with(
+                    &args.out,
+                    size,
+                    &pass,
+                    &recipe::PaperOptions {
+                        gradient_step_per: args.paper_gradient_step_per.unwrap_or_default(),
+                    },
+                )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
             };
             recipe::shift_training_seeds(&mut stages, args.seed.unwrap_or(0))?;

@@ -6,6 +6,8 @@
 # gradient step, the recipe's reading; 5e-7: the rate in the authors' agent code), each network
 # validated like the Table (2h5t, 1000 episodes, seeds 0-2 and robust seed 0).
 # docs/REPRODUCTION.md §3, "Cooperation over training seeds". Two runs at a time (one per core).
+# The recipe itself takes one gradient step per decision since session 27 (--train-freq 2 at 2h5t);
+# this script keeps the earlier reading, one per herder transition: EXTRA="--train-freq 2" is the recipe now.
 # Usage: scripts/paper_coop_seeds.sh [SEEDS (default "0 1 2 3 4")] [OUT (default runs/paper-coop-seeds)]
 # Environment: DECAYS (default "1e-5 5e-7") the ε decays to run; EXTRA (default empty) more
 # train_cooperative flags, one reading of the paper at a time, e.g.

@@ -442,8 +442,62 @@ pub fn shipped_with(
 /// Two readings had to be chosen: the paper's C (1 and 10) has no unit and the authors' code
 /// copies every 1000 learning steps, so C = 1000 gradient steps is used (the issue's reading);
 /// the paper gives the ε decay as "1e-5" without its form and the authors' code decays
-/// linearly (by 5e-7), so the paper's number is used in the authors' form.
+/// linearly (by 5e-7), so the paper's number is used in the authors' form. A third reading
+/// is [`PaperOptions::gradient_step_per`]: one gradient step per decision of all the herders
+/// (the default since session 27), or one per herder transition (the recipe before it).
 pub fn paper(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<Stage>> {
+    paper_with(out, size, extra, &PaperOptions::default())
+}
+
+/// How often the paper recipe's selection stages take a gradient step, where neither the paper
+/// nor the authors' public code says: the paper only says that "all herders add transition
+/// vectors ... to a shared replay buffer".
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum GradientStepPer {
+    /// One gradient step per decision, after all the herders have stored their transitions
+    /// (`--train-freq n_herders`), as a loop that calls the agent's `learn()` once per
+    /// environment step does. The default since session 27: over six training seeds of the
+    /// 2h5t stage under the shipped driver it gave CM 0.873–0.933 (mean 0.907) against
+    /// 0.836–0.901 (mean 0.870) for [`GradientStepPer::Transition`] (docs/REPRODUCTION.md §3).
+    #[default]
+    Decision,
+    /// One gradient step per herder transition (`--train-freq 1`): twice as many steps at
+    /// 2h5t, so ε reaches its floor and the 1000-step target copies come after half as many
+    /// decisions. The recipe until session 26 (its documented paper-recipe runs).
+    Transition,
+}
+
+/// Options of the paper recipe, where the paper is silent. `Default` is `train_all --recipe
+/// paper`'s recipe.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PaperOptions {
+    /// How often the 1h5t and 2h5t stages take a gradient step (the same at 1h5t, with one
+    /// herder).
+    pub gradient_step_per: GradientStepPer,
+}
+
+/// [`paper`] with `options` (the default options give the same stages).
+///
+/// ```
+/// use std::path::Path;
+/// use shepherd_rl::training::recipe::{self, GradientStepPer, PaperOptions, Passthrough, Size};
+///
+/// let out = Path::new("runs/paper");
+/// let per = |g| PaperOptions { gradient_step_per: g };
+/// let decision = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Decision))?;
+/// let transition = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Transition))?;
+/// assert!(decision[2].command.contains("--herders 2 ") && decision[2].command.contains("--train-freq 2 "));
+/// assert!(!transition[2].command.contains("--train-freq"));
+/// // With one herder a decision is one transition: the 1h5t stage is the same.
+/// assert_eq!(decision[1].command, transition[1].command);
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+pub fn paper_with(
+    out: &Path,
+    size: Size,
+    extra: &Passthrough,
+    options: &PaperOptions,
+) -> anyhow::Result<Vec<Stage>> {
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     let quick = size == Size::Quick;
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
@@ -470,9 +524,15 @@ pub fn paper(out: &Path, size: Size, extra: &Passthrough) -> anyhow::Result<Vec<
         ""
     };
     let selection = |herders: u64, episodes: u64| {
+        // One herder decides alone: then a decision is one transition and the flag's default
+        // (1) is left out of the command.
+        let train_freq = match options.gradient_step_per {
+            GradientStepPer::Decision if herders > 1 => format!(" --train-freq {herders}"),
+            _ => String::new(),
+        };
         format!(
             "--seed 0 --herders {herders} --driver {} {authors} --exploration-schedule linear \
-             --exploration-clock gradient-steps --eval-every 0 --episodes {episodes}",
+             --exploration-clock gradient-steps{train_freq} --eval-every 0 --episodes {episodes}",
             p("driving", "driving.safetensors"),
         )
     };
@@ -871,6 +931,44 @@ mod tests {
             assert!(shift_training_seeds(&mut big, u64::MAX).is_err());
             assert_eq!(commands(&big), before);
         }
+    }
+
+    #[test]
+    fn the_paper_recipe_learns_once_per_decision_unless_told_per_transition() {
+        let out = Path::new("runs/x");
+        let extra = Passthrough::default();
+        let train_freq = |stages: &[Stage], name: &str| match &stages
+            .iter()
+            .find(|s| s.name == name)
+            .unwrap()
+            .task
+        {
+            Task::Selection(a) => a.train_freq,
+            _ => panic!("{name} is not a selection stage"),
+        };
+        let default = paper(out, Size::Full, &extra).unwrap();
+        let decision = paper_with(out, Size::Full, &extra, &PaperOptions::default()).unwrap();
+        assert_eq!(commands(&default), commands(&decision));
+        let transition = paper_with(
+            out,
+            Size::Full,
+            &extra,
+            &PaperOptions {
+                gradient_step_per: GradientStepPer::Transition,
+            },
+        )
+        .unwrap();
+        assert_eq!(train_freq(&decision, "cooperative"), 2);
+        assert_eq!(train_freq(&transition, "cooperative"), 1);
+        assert_eq!(train_freq(&decision, "selection"), 1);
+        // Only the cooperative stage differs.
+        let differ: Vec<&str> = decision
+            .iter()
+            .zip(&transition)
+            .filter(|(a, b)| a.command != b.command)
+            .map(|(a, _)| a.name.as_str())
+            .collect();
+        assert_eq!(differ, ["cooperative"]);
     }
 
     #[test]
