@@ -7,7 +7,7 @@
 //!
 //! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
 //! line), so `--resume` takes neither `--recipe`, `--selection-driver`,
-//! `--paper-gradient-step-per`, `--seed` nor `--quick`.
+//! the `--paper-*` options, `--seed` nor `--quick`.
 //! `--seed K` adds K to every trainer's seed (`recipe::shift_training_seeds`): the same recipe
 //! from another random initialisation, validated on the same Table seeds.
 //!
@@ -32,7 +32,8 @@
 //! RMSprop, MSE, target copies every 1000 gradient steps, linear ε per gradient step, one
 //! gradient step per decision of the herders (`--paper-gradient-step-per transition`: one per
 //! herder transition, the recipe until session 26), no cooperation shaping, no averaging, the
-//! last network of each run.
+//! last network of each run; `--paper-exploration-decay 5e-7` lets ε fall at the authors' code's
+//! rate instead of the paper's 1e-5 per gradient step.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -82,6 +83,10 @@ struct Args {
     /// until session 26) [default: decision].
     #[arg(long, value_enum)]
     paper_gradient_step_per: Option<recipe::GradientStepPer>,
+    /// The paper recipe's ε fall per gradient step in its 1h5t and 2h5t stages (linear, to
+    /// 0.01): 5e-7 is the rate in the authors' agent code [default: the paper's 1e-5].
+    #[arg(long)]
+    paper_exploration_decay: Option<f64>,
     /// Added to every trainer stage's training seed (the recipe's own are 0, 1 and 2): the
     /// same recipe from another random initialisation, validated on the same Table seeds
     /// [default: 0, the recipe as documented].
@@ -164,6 +169,7 @@ fn run() -> Result<()> {
             if args.recipe.is_some()
                 || args.selection_driver.is_some()
                 || args.paper_gradient_step_per.is_some()
+                || args.paper_exploration_decay.is_some()
                 || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -171,7 +177,7 @@ fn run() -> Result<()> {
             {
                 anyhow::bail!(
                     "--resume follows the plan in {}/recipe.json; drop --recipe, \
-                     --selection-driver, --paper-gradient-step-per, --seed, --quick, --targets \
+                     --selection-driver, the --paper-* options, --seed, --quick, --targets \
                      and the model's flags",
                     args.out.display()
                 );
@@ -197,8 +203,14 @@ fn run() -> Result<()> {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
-                "shipped" if args.paper_gradient_step_per.is_some() => {
-                    anyhow::bail!("--paper-gradient-step-per is an option of --recipe paper")
+                "shipped"
+                    if args.paper_gradient_step_per.is_some()
+                        || args.paper_exploration_decay.is_some() =>
+                {
+                    anyhow::bail!(
+                        "--paper-gradient-step-per and --paper-exploration-decay are options \
+                         of --recipe paper"
+                    )
                 }
                 "shipped" => recipe::shipped_with(
                     &args.out,
@@ -217,6 +229,7 @@ fn run() -> Result<()> {
                     &pass,
                     &recipe::PaperOptions {
                         gradient_step_per: args.paper_gradient_step_per.unwrap_or_default(),
+                        exploration_decay: args.paper_exploration_decay,
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

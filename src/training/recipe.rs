@@ -474,6 +474,9 @@ pub struct PaperOptions {
     /// How often the 1h5t and 2h5t stages take a gradient step (the same at 1h5t, with one
     /// herder).
     pub gradient_step_per: GradientStepPer,
+    /// ε's fall per gradient step in the 1h5t and 2h5t stages (linear, to 0.01). `None`: the
+    /// paper's "decay 1e-5"; `Some(5e-7)` is the rate in the authors' agent code.
+    pub exploration_decay: Option<f64>,
 }
 
 /// [`paper`] with `options` (the default options give the same stages).
@@ -483,13 +486,19 @@ pub struct PaperOptions {
 /// use shepherd_rl::training::recipe::{self, GradientStepPer, PaperOptions, Passthrough, Size};
 ///
 /// let out = Path::new("runs/paper");
-/// let per = |g| PaperOptions { gradient_step_per: g };
+/// let per = |g| PaperOptions { gradient_step_per: g, ..Default::default() };
 /// let decision = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Decision))?;
 /// let transition = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Transition))?;
 /// assert!(decision[2].command.contains("--herders 2 ") && decision[2].command.contains("--train-freq 2 "));
 /// assert!(!transition[2].command.contains("--train-freq"));
 /// // With one herder a decision is one transition: the 1h5t stage is the same.
 /// assert_eq!(decision[1].command, transition[1].command);
+/// // The authors' ε rate instead of the paper's 1e-5; a rate that is no rate is refused.
+/// let slow = PaperOptions { exploration_decay: Some(5e-7), ..Default::default() };
+/// let slow = recipe::paper_with(out, Size::Full, &Passthrough::default(), &slow)?;
+/// assert!(slow[2].command.contains("--exploration-decay 0.0000005 "));
+/// let bad = PaperOptions { exploration_decay: Some(f64::NAN), ..Default::default() };
+/// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &bad).is_err());
 /// # Ok::<(), anyhow::Error>(())
 /// ```
 pub fn paper_with(
@@ -523,6 +532,14 @@ pub fn paper_with(
     } else {
         ""
     };
+    let decay = match options.exploration_decay {
+        None => String::new(),
+        Some(d) if d.is_finite() && d > 0.0 && d < 1.0 => format!(" --exploration-decay {d}"),
+        Some(d) => anyhow::bail!(
+            "paper exploration_decay (--paper-exploration-decay) must be a finite number in \
+             (0, 1), got {d}"
+        ),
+    };
     let selection = |herders: u64, episodes: u64| {
         // One herder decides alone: then a decision is one transition and the flag's default
         // (1) is left out of the command.
@@ -532,7 +549,8 @@ pub fn paper_with(
         };
         format!(
             "--seed 0 --herders {herders} --driver {} {authors} --exploration-schedule linear \
-             --exploration-clock gradient-steps{train_freq} --eval-every 0 --episodes {episodes}",
+             --exploration-clock gradient-steps{decay}{train_freq} --eval-every 0 \
+             --episodes {episodes}",
             p("driving", "driving.safetensors"),
         )
     };
@@ -955,6 +973,7 @@ mod tests {
             &extra,
             &PaperOptions {
                 gradient_step_per: GradientStepPer::Transition,
+                ..Default::default()
             },
         )
         .unwrap();
