@@ -33,7 +33,8 @@
 //! gradient step per decision of the herders (`--paper-gradient-step-per transition`: one per
 //! herder transition, the recipe until session 26), no cooperation shaping, no averaging, the
 //! last network of each run; `--paper-exploration-decay 5e-7` lets ε fall at the authors' code's
-//! rate instead of the paper's 1e-5 per gradient step.
+//! rate instead of the paper's 1e-5 per gradient step, and `--paper-driver FILE` trains and
+//! validates the 1h5t and 2h5t stages under FILE instead of the paper's own driving stage.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -87,6 +88,11 @@ struct Args {
     /// 0.01): 5e-7 is the rate in the authors' agent code [default: the paper's 1e-5].
     #[arg(long)]
     paper_exploration_decay: Option<f64>,
+    /// The paper recipe under this driving network instead of its own driving stage (copied
+    /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
+    /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
+    #[arg(long)]
+    paper_driver: Option<PathBuf>,
     /// Added to every trainer stage's training seed (the recipe's own are 0, 1 and 2): the
     /// same recipe from another random initialisation, validated on the same Table seeds
     /// [default: 0, the recipe as documented].
@@ -170,6 +176,7 @@ fn run() -> Result<()> {
                 || args.selection_driver.is_some()
                 || args.paper_gradient_step_per.is_some()
                 || args.paper_exploration_decay.is_some()
+                || args.paper_driver.is_some()
                 || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -205,11 +212,12 @@ fn run() -> Result<()> {
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
                 "shipped"
                     if args.paper_gradient_step_per.is_some()
-                        || args.paper_exploration_decay.is_some() =>
+                        || args.paper_exploration_decay.is_some()
+                        || args.paper_driver.is_some() =>
                 {
                     anyhow::bail!(
-                        "--paper-gradient-step-per and --paper-exploration-decay are options \
-                         of --recipe paper"
+                        "--paper-gradient-step-per, --paper-exploration-decay and \
+                         --paper-driver are options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -230,6 +238,7 @@ fn run() -> Result<()> {
                     &recipe::PaperOptions {
                         gradient_step_per: args.paper_gradient_step_per.unwrap_or_default(),
                         exploration_decay: args.paper_exploration_decay,
+                        driver: args.paper_driver.clone(),
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

@@ -477,6 +477,12 @@ pub struct PaperOptions {
     /// ε's fall per gradient step in the 1h5t and 2h5t stages (linear, to 0.01). `None`: the
     /// paper's "decay 1e-5"; `Some(5e-7)` is the rate in the authors' agent code.
     pub exploration_decay: Option<f64>,
+    /// A driving network to use instead of training one: the driving stage then copies it
+    /// into `<out>/driving/` (a one-network [`average_networks`](super::average::average_networks),
+    /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
+    /// shipped driver, to ask what the paper's method makes of the selection layer under a
+    /// driver that works (its own driving stage gives 17 % at 1h1t here).
+    pub driver: Option<PathBuf>,
 }
 
 /// [`paper`] with `options` (the default options give the same stages).
@@ -499,6 +505,16 @@ pub struct PaperOptions {
 /// assert!(slow[2].command.contains("--exploration-decay 0.0000005 "));
 /// let bad = PaperOptions { exploration_decay: Some(f64::NAN), ..Default::default() };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &bad).is_err());
+/// // A given driver instead of the paper's driving stage: copied, then used by both stages.
+/// let shipped = PaperOptions {
+///     driver: Some("crates/shepherd-policy/pretrained/driving.safetensors".into()),
+///     ..Default::default()
+/// };
+/// let given = recipe::paper_with(out, Size::Full, &Passthrough::default(), &shipped)?;
+/// assert!(given[0].command.starts_with("average_networks crates/shepherd-policy/pretrained/driving.safetensors --out runs/paper/driving/"));
+/// assert_eq!(given[2].command, decision[2].command);
+/// let missing = PaperOptions { driver: Some("no/such.safetensors".into()), ..Default::default() };
+/// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &missing).is_err());
 /// # Ok::<(), anyhow::Error>(())
 /// ```
 pub fn paper_with(
@@ -554,8 +570,8 @@ pub fn paper_with(
             p("driving", "driving.safetensors"),
         )
     };
-    Ok(vec![
-        stage(
+    let driving = match &options.driver {
+        None => stage(
             "driving",
             &[],
             "train_driving",
@@ -568,6 +584,28 @@ pub fn paper_with(
             ),
             out,
         )?,
+        Some(file) => {
+            let file = file.display().to_string();
+            if file.is_empty() || file.contains(char::is_whitespace) {
+                anyhow::bail!(
+                    "paper driver (--paper-driver) '{file}': the recipe's command lines are \
+                     split on whitespace, so the path must be non-empty and have none"
+                );
+            }
+            if !Path::new(&file).is_file() {
+                anyhow::bail!("paper driver (--paper-driver) '{file}' is not a file");
+            }
+            stage(
+                "driving",
+                &[],
+                "average_networks",
+                vec![file, "--out".into(), p("driving", "driving.safetensors")],
+                out,
+            )?
+        }
+    };
+    Ok(vec![
+        driving,
         stage(
             "selection",
             &["driving"],
