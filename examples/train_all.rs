@@ -34,7 +34,8 @@
 //! herder transition, the recipe until session 26), no cooperation shaping, no averaging, the
 //! last network of each run; `--paper-exploration-decay 5e-7` lets ε fall at the authors' code's
 //! rate instead of the paper's 1e-5 per gradient step, and `--paper-driver FILE` trains and
-//! validates the 1h5t and 2h5t stages under FILE instead of the paper's own driving stage.
+//! validates the 1h5t and 2h5t stages under FILE instead of the paper's own driving stage;
+//! `--paper-target-copy table-episodes` reads the Table's C (1 and 10) in episodes.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -88,6 +89,11 @@ struct Args {
     /// 0.01): 5e-7 is the rate in the authors' agent code [default: the paper's 1e-5].
     #[arg(long)]
     paper_exploration_decay: Option<f64>,
+    /// What the paper's target-update C counts in the paper recipe: authors (a copy every 1000
+    /// gradient steps, as the authors' code) or table-episodes (the Table's C = 1 and 10 in
+    /// episodes) [default: authors].
+    #[arg(long, value_enum)]
+    paper_target_copy: Option<recipe::TargetCopy>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -177,6 +183,7 @@ fn run() -> Result<()> {
                 || args.paper_gradient_step_per.is_some()
                 || args.paper_exploration_decay.is_some()
                 || args.paper_driver.is_some()
+                || args.paper_target_copy.is_some()
                 || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -213,11 +220,12 @@ fn run() -> Result<()> {
                 "shipped"
                     if args.paper_gradient_step_per.is_some()
                         || args.paper_exploration_decay.is_some()
-                        || args.paper_driver.is_some() =>
+                        || args.paper_driver.is_some()
+                        || args.paper_target_copy.is_some() =>
                 {
                     anyhow::bail!(
-                        "--paper-gradient-step-per, --paper-exploration-decay and \
-                         --paper-driver are options of --recipe paper"
+                        "--paper-gradient-step-per, --paper-exploration-decay, \
+                         --paper-target-copy and --paper-driver are options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -239,6 +247,7 @@ fn run() -> Result<()> {
                         gradient_step_per: args.paper_gradient_step_per.unwrap_or_default(),
                         exploration_decay: args.paper_exploration_decay,
                         driver: args.paper_driver.clone(),
+                        target_copy: args.paper_target_copy.unwrap_or_default(),
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

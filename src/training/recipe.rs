@@ -467,6 +467,19 @@ pub enum GradientStepPer {
     Transition,
 }
 
+/// What the paper's "target network update C" (1 for the driving network, 10 for the selection
+/// networks, without a unit) counts in the paper recipe.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum TargetCopy {
+    /// A hard copy every 1000 gradient steps in every stage, as the authors' agent code does
+    /// (the issue's reading; the default).
+    #[default]
+    Authors,
+    /// The paper's Table read in episodes: a hard copy after every episode of the driving
+    /// stage (C = 1) and after every 10th episode of the 1h5t and 2h5t stages (C = 10).
+    TableEpisodes,
+}
+
 /// Options of the paper recipe, where the paper is silent. `Default` is `train_all --recipe
 /// paper`'s recipe.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -477,6 +490,8 @@ pub struct PaperOptions {
     /// ε's fall per gradient step in the 1h5t and 2h5t stages (linear, to 0.01). `None`: the
     /// paper's "decay 1e-5"; `Some(5e-7)` is the rate in the authors' agent code.
     pub exploration_decay: Option<f64>,
+    /// What C counts.
+    pub target_copy: TargetCopy,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`](super::average::average_networks),
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
@@ -513,6 +528,11 @@ pub struct PaperOptions {
 /// let given = recipe::paper_with(out, Size::Full, &Passthrough::default(), &shipped)?;
 /// assert!(given[0].command.starts_with("average_networks crates/shepherd-policy/pretrained/driving.safetensors --out runs/paper/driving/"));
 /// assert_eq!(given[2].command, decision[2].command);
+/// // The Table's C in episodes: 1 for the driving stage, 10 for the selection stages.
+/// let table = PaperOptions { target_copy: recipe::TargetCopy::TableEpisodes, ..Default::default() };
+/// let table = recipe::paper_with(out, Size::Full, &Passthrough::default(), &table)?;
+/// assert!(table[0].command.contains("--target-update-unit episodes --target-update-interval 1 "));
+/// assert!(table[2].command.contains("--target-update-unit episodes --target-update-interval 10 "));
 /// let missing = PaperOptions { driver: Some("no/such.safetensors".into()), ..Default::default() };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &missing).is_err());
 /// # Ok::<(), anyhow::Error>(())
@@ -526,8 +546,16 @@ pub fn paper_with(
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     let quick = size == Size::Quick;
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
-    let authors = "--optimizer rmsprop --loss mse --replay-sampling without-replacement \
-                   --target-update-unit gradient-steps --target-update-interval 1000";
+    let copy = |table_c: u64| match options.target_copy {
+        TargetCopy::Authors => {
+            "--target-update-unit gradient-steps --target-update-interval 1000".to_string()
+        }
+        TargetCopy::TableEpisodes => {
+            format!("--target-update-unit episodes --target-update-interval {table_c}")
+        }
+    };
+    let authors = "--optimizer rmsprop --loss mse --replay-sampling without-replacement";
+    let (copy_driving, copy_selection) = (copy(1), copy(10));
     let driving_trainer = |f: String, shrink: &str| -> Vec<String> {
         let mut v = flags(&(f + shrink));
         v.extend(extra.all.iter().cloned());
@@ -564,7 +592,8 @@ pub fn paper_with(
             _ => String::new(),
         };
         format!(
-            "--seed 0 --herders {herders} --driver {} {authors} --exploration-schedule linear \
+            "--seed 0 --herders {herders} --driver {} {authors} {copy_selection} \
+             --exploration-schedule linear \
              --exploration-clock gradient-steps{decay}{train_freq} --eval-every 0 \
              --episodes {episodes}",
             p("driving", "driving.safetensors"),
@@ -577,7 +606,7 @@ pub fn paper_with(
             "train_driving",
             driving_trainer(
                 format!(
-                    "--seed 0 {authors} --eval-every 0 --episodes {}",
+                    "--seed 0 {authors} {copy_driving} --eval-every 0 --episodes {}",
                     n(2000, 4)
                 ),
                 shrink_driving,
