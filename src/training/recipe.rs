@@ -493,7 +493,7 @@ pub struct PaperOptions {
     /// What C counts.
     pub target_copy: TargetCopy,
     /// A driving network to use instead of training one: the driving stage then copies it
-    /// into `<out>/driving/` (a one-network [`average_networks`](super::average::average_networks),
+    /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
     /// shipped driver, to ask what the paper's method makes of the selection layer under a
     /// driver that works (its own driving stage gives 17 % at 1h1t here).
