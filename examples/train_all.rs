@@ -148,6 +148,16 @@ fn table_of(args: &Args, spec: &TableSpec) -> Vec<recipe::Stage> {
     )
 }
 
+impl Args {
+    /// Whether any `--paper-*` option was given (they belong to a new `--recipe paper` plan).
+    fn paper_options_given(&self) -> bool {
+        self.paper_gradient_step_per.is_some()
+            || self.paper_exploration_decay.is_some()
+            || self.paper_driver.is_some()
+            || self.paper_target_copy.is_some()
+    }
+}
+
 /// `--table-episodes`, or its default: 1000, or 10 for a `--quick` plumbing check.
 fn table_episodes(args: &Args) -> u64 {
     args.table_episodes
@@ -180,10 +190,7 @@ fn run() -> Result<()> {
         Some(mut stages) => {
             if args.recipe.is_some()
                 || args.selection_driver.is_some()
-                || args.paper_gradient_step_per.is_some()
-                || args.paper_exploration_decay.is_some()
-                || args.paper_driver.is_some()
-                || args.paper_target_copy.is_some()
+                || args.paper_options_given()
                 || args.seed.is_some()
                 || args.quick
                 || args.targets.is_some()
@@ -217,12 +224,7 @@ fn run() -> Result<()> {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
-                "shipped"
-                    if args.paper_gradient_step_per.is_some()
-                        || args.paper_exploration_decay.is_some()
-                        || args.paper_driver.is_some()
-                        || args.paper_target_copy.is_some() =>
-                {
+                "shipped" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
                          --paper-target-copy and --paper-driver are options of --recipe paper"

@@ -941,12 +941,18 @@ pub fn run(
 mod tests {
     use super::*;
 
-    fn driver_of(stages: &[Stage], name: &str) -> (Vec<String>, PathBuf) {
+    /// Stage `name` of `stages` and its selection trainer's arguments.
+    fn selection_stage<'a>(stages: &'a [Stage], name: &str) -> (&'a Stage, &'a SelectionArgs) {
         let s = stages.iter().find(|s| s.name == name).unwrap();
         match &s.task {
-            Task::Selection(a) => (s.needs.clone(), a.driver.clone().unwrap()),
+            Task::Selection(a) => (s, a),
             _ => panic!("{name} is not a selection stage"),
         }
+    }
+
+    fn driver_of(stages: &[Stage], name: &str) -> (Vec<String>, PathBuf) {
+        let (s, a) = selection_stage(stages, name);
+        (s.needs.clone(), a.driver.clone().unwrap())
     }
 
     /// The quick shipped recipe into `runs/x` with the selection stages under `driver`.
@@ -1022,15 +1028,7 @@ mod tests {
     fn the_paper_recipe_learns_once_per_decision_unless_told_per_transition() {
         let out = Path::new("runs/x");
         let extra = Passthrough::default();
-        let train_freq = |stages: &[Stage], name: &str| match &stages
-            .iter()
-            .find(|s| s.name == name)
-            .unwrap()
-            .task
-        {
-            Task::Selection(a) => a.train_freq,
-            _ => panic!("{name} is not a selection stage"),
-        };
+        let train_freq = |stages: &[Stage], name: &str| selection_stage(stages, name).1.train_freq;
         let default = paper(out, Size::Full, &extra).unwrap();
         let decision = paper_with(out, Size::Full, &extra, &PaperOptions::default()).unwrap();
         assert_eq!(commands(&default), commands(&decision));
