@@ -617,3 +617,70 @@ fn tiny_driving_args(
     argv.extend_from_slice(&["--out", out.to_str().unwrap()]);
     shepherd_rl::training::driving::DrivingArgs::parse_from(argv)
 }
+
+#[test]
+fn driving_exploration_decay_falls_linearly_per_gradient_step_to_its_floor() {
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::driving::train_driving;
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-drvdecay-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let eps_column = |out: &std::path::Path| -> Vec<f64> {
+        let text = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+        text.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+            .collect()
+    };
+    let decayed = tmp.join("decay");
+    let args = tiny_driving_args(
+        &decayed,
+        "3",
+        &[
+            "--eval-every",
+            "0",
+            "--exploration-clock",
+            "gradient-steps",
+            "--exploration-decay",
+            "1e-4",
+            "--exploration-final",
+            "0.05",
+        ],
+    );
+    train_driving(&args, &StopSignal::never()).unwrap();
+    let eps = eps_column(&decayed);
+    // Learning from the 100th of up to 900 transitions: at most 801 gradient steps, at least
+    // one per step after the first episode's 100th (each episode is at least one step).
+    assert_eq!(eps.len(), 3);
+    assert!(eps[0] < 0.1 && eps[0] >= 0.05, "{eps:?}");
+    assert!(
+        eps.windows(2).all(|w| w[1] <= w[0]),
+        "ε never rises: {eps:?}"
+    );
+    // Without the flag ε stays the paper's constant 0.1.
+    let constant = tmp.join("constant");
+    train_driving(
+        &tiny_driving_args(&constant, "2", &["--eval-every", "0"]),
+        &StopSignal::never(),
+    )
+    .unwrap();
+    assert!(eps_column(&constant).iter().all(|&e| e == 0.1));
+    // A floor without a decay is refused at parsing, a decay that is no rate when the run
+    // starts, naming the flag, and the refused run leaves no --out.
+    assert!(
+        shepherd_rl::training::driving::DrivingArgs::try_parse_from([
+            "train_driving",
+            "--exploration-final",
+            "0.02"
+        ])
+        .is_err()
+    );
+    let bad = tmp.join("bad");
+    let e = train_driving(
+        &tiny_driving_args(&bad, "2", &["--exploration-decay", "nan"]),
+        &StopSignal::never(),
+    )
+    .unwrap_err();
+    assert!(format!("{e:#}").contains("--exploration-decay"), "{e:#}");
+    assert!(!bad.exists());
+    std::fs::remove_dir_all(&tmp).ok();
+}

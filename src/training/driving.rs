@@ -82,9 +82,22 @@ pub struct DrivingArgs {
     /// Multiplier on the reward fed to the learner (the logged cumulative reward stays unscaled).
     #[arg(long, default_value_t = 1.0)]
     pub reward_scale: f64,
-    /// Constant exploration rate ε.
+    /// Exploration rate ε (constant, the paper's Table: no decay for this network; the start
+    /// of the ramp with `--exploration-decay`).
     #[arg(long, default_value_t = 0.1)]
     pub exploration_rate: f64,
+    /// Let ε fall linearly by this much per tick (a decision, or a gradient step with
+    /// `--exploration-clock gradient-steps`) from `--exploration-rate` to
+    /// `--exploration-final`, as the paper authors' agent template does (5e-7 per learning
+    /// step to 0.01). Not the paper's reading: its Table gives this network no decay, so ε
+    /// stays constant unless this is given.
+    #[arg(long)]
+    #[serde(default)]
+    pub exploration_decay: Option<f64>,
+    /// The floor of the `--exploration-decay` ramp (default 0.01, the authors' template's).
+    #[arg(long, requires = "exploration_decay")]
+    #[serde(default)]
+    pub exploration_final: Option<f64>,
     /// Replay capacity.
     #[arg(long, default_value_t = 10_000)]
     pub buffer_size: usize,
@@ -323,6 +336,75 @@ pub fn cli_main() -> Result<()> {
     Ok(())
 }
 
+impl DrivingArgs {
+    /// The agent's configuration these flags give, checked ([`DqnConfig::validate`]): the
+    /// trainer builds its agent from it, and `train_all` calls it for every driving stage
+    /// before the first stage starts.
+    ///
+    /// ```
+    /// use clap::Parser;
+    /// use shepherd_rl::training::driving::DrivingArgs;
+    /// let paper = DrivingArgs::parse_from(["train_driving"]);
+    /// assert_eq!(paper.dqn_config()?.buffer_size, 10_000);
+    /// let bad = DrivingArgs::parse_from(["train_driving", "--exploration-decay", "nan"]);
+    /// assert!(format!("{:#}", bad.dqn_config().unwrap_err()).contains("--exploration-decay"));
+    /// # Ok::<(), anyhow::Error>(())
+    /// ```
+    pub fn dqn_config(&self) -> Result<DqnConfig> {
+        if self.target_update_interval == 0 {
+            anyhow::bail!(
+                "--target-update-interval must be >= 1 (the target network's period), got 0"
+            );
+        }
+        let config = DqnConfig {
+            learning_rate: self.learning_rate,
+            buffer_size: self.buffer_size,
+            learning_starts: self.learning_starts,
+            batch_size: self.batch_size,
+            gamma: self.gamma,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            exploration: match self.exploration_decay {
+                None => Exploration::Constant {
+                    epsilon: self.exploration_rate,
+                },
+                Some(d) => Exploration::linear_by(
+                    self.exploration_rate,
+                    self.exploration_final.unwrap_or(0.01),
+                    d,
+                )
+                .context("--exploration-decay, --exploration-rate, --exploration-final")?,
+            },
+            hidden_sizes: self.hidden.clone(),
+            loss: match self.loss.as_str() {
+                "mse" => LossKind::Mse,
+                "huber" => LossKind::Huber,
+                other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
+            },
+            max_grad_norm: self.max_grad_norm,
+            double_dqn: self.double_dqn,
+            seed: self.seed,
+            target_update_unit: match self.target_update_unit.as_str() {
+                "episodes" => TargetUpdateUnit::Manual,
+                "steps" => TargetUpdateUnit::Steps,
+                "gradient-steps" => TargetUpdateUnit::GradientSteps,
+                other => anyhow::bail!(
+                    "unknown --target-update-unit '{other}' (episodes, steps or gradient-steps)"
+                ),
+            },
+            target_update_interval: usize::try_from(self.target_update_interval)
+                .context("--target-update-interval does not fit this machine's usize")?,
+            ..DqnConfig::default()
+        };
+        let mut config = config;
+        self.conventions.apply(&mut config)?;
+        config
+            .validate()
+            .context("the DQN configuration these flags give")?;
+        Ok(config)
+    }
+}
+
 fn run_driving(
     args: &DrivingArgs,
     resumed: Option<Resumed<DrivingState>>,
@@ -360,44 +442,8 @@ fn run_driving(
         c
     };
     let mut env = DrivingEnv::new(env_cfg)?;
-    if args.target_update_interval == 0 {
-        anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
-    }
     let training_average = TrainingAverage::new(args.keep_best_training_average, args.eval_every)?;
-    let config = DqnConfig {
-        learning_rate: args.learning_rate,
-        buffer_size: args.buffer_size,
-        learning_starts: args.learning_starts,
-        batch_size: args.batch_size,
-        gamma: args.gamma,
-        train_freq: args.train_freq,
-        gradient_steps: args.gradient_steps,
-        exploration: Exploration::Constant {
-            epsilon: args.exploration_rate,
-        },
-        hidden_sizes: args.hidden.clone(),
-        loss: match args.loss.as_str() {
-            "mse" => LossKind::Mse,
-            "huber" => LossKind::Huber,
-            other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
-        },
-        max_grad_norm: args.max_grad_norm,
-        double_dqn: args.double_dqn,
-        seed: args.seed,
-        target_update_unit: match args.target_update_unit.as_str() {
-            "episodes" => TargetUpdateUnit::Manual,
-            "steps" => TargetUpdateUnit::Steps,
-            "gradient-steps" => TargetUpdateUnit::GradientSteps,
-            other => anyhow::bail!(
-                "unknown --target-update-unit '{other}' (episodes, steps or gradient-steps)"
-            ),
-        },
-        target_update_interval: usize::try_from(args.target_update_interval)
-            .context("--target-update-interval does not fit this machine's usize")?,
-        ..DqnConfig::default()
-    };
-    let mut config = config;
-    args.conventions.apply(&mut config)?;
+    let config = args.dqn_config()?;
     let half_widths = args
         .ic_half_widths
         .clone()

@@ -756,6 +756,88 @@ fn run_selection(
     train_with_driver(args, cfg, driver, provenance, resumed, stop)
 }
 
+impl SelectionArgs {
+    /// The agent's configuration these flags give, checked ([`DqnConfig::validate`]): the
+    /// trainer builds its agent from it, and `train_all` calls it for every selection stage
+    /// before the first stage starts, so a bad flag passed on to a late stage (e.g. an ε ramp
+    /// too long to count) is refused up front, naming the flag.
+    ///
+    /// ```
+    /// use clap::Parser;
+    /// use shepherd_rl::training::SelectionArgs;
+    /// let ok = SelectionArgs::parse_from(["train_selection"]);
+    /// assert_eq!(ok.dqn_config()?.batch_size, 32);
+    /// let slow = SelectionArgs::parse_from([
+    ///     "train_selection", "--exploration-schedule", "linear", "--exploration-decay", "1e-300",
+    /// ]);
+    /// assert!(slow.dqn_config().is_err());
+    /// # Ok::<(), anyhow::Error>(())
+    /// ```
+    pub fn dqn_config(&self) -> anyhow::Result<DqnConfig> {
+        use anyhow::Context as _;
+        if self.target_update_interval == 0 {
+            anyhow::bail!(
+                "--target-update-interval must be >= 1 (the target network's period), got 0"
+            );
+        }
+        let config = DqnConfig {
+            learning_rate: self.learning_rate,
+            buffer_size: self.buffer_size,
+            learning_starts: self.learning_starts,
+            batch_size: self.batch_size,
+            gamma: self.gamma,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            exploration: match self.exploration_schedule.as_str() {
+                "exponential" => Exploration::Exponential {
+                    initial: self.exploration_initial,
+                    final_eps: self.exploration_final,
+                    decay: self.exploration_decay,
+                },
+                "linear" => Exploration::linear_by(
+                    self.exploration_initial,
+                    self.exploration_final,
+                    self.exploration_decay,
+                )
+                .context("--exploration-decay, --exploration-initial, --exploration-final")?,
+                other => {
+                    anyhow::bail!(
+                        "unknown --exploration-schedule '{other}' (exponential or linear)"
+                    )
+                }
+            },
+            hidden_sizes: self.hidden.clone(),
+            loss: match self.loss.as_str() {
+                "mse" => LossKind::Mse,
+                "huber" => LossKind::Huber,
+                other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
+            },
+            max_grad_norm: None,
+            double_dqn: self.double_dqn,
+            seed: self.seed,
+            target_update_unit: match self.target_update_unit.as_str() {
+                "episodes" => TargetUpdateUnit::Manual,
+                "gradient-steps" => TargetUpdateUnit::GradientSteps,
+                other => {
+                    anyhow::bail!(
+                        "unknown --target-update-unit '{other}' (episodes or gradient-steps)"
+                    )
+                }
+            },
+            target_update_interval: usize::try_from(self.target_update_interval).map_err(|_| {
+                anyhow::anyhow!("--target-update-interval does not fit this machine's usize")
+            })?,
+            ..DqnConfig::default()
+        };
+        let mut config = config;
+        self.conventions.apply(&mut config)?;
+        config
+            .validate()
+            .context("the DQN configuration these flags give")?;
+        Ok(config)
+    }
+}
+
 fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     args: &SelectionArgs,
     cfg: EnvConfig,
@@ -787,55 +869,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     }
     let obs_dim = cfg.observation_len();
     let reward_scale = args.reward_scale.unwrap_or(1.0 / args.nw as f64);
-    if args.target_update_interval == 0 {
-        anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
-    }
-    let config = DqnConfig {
-        learning_rate: args.learning_rate,
-        buffer_size: args.buffer_size,
-        learning_starts: args.learning_starts,
-        batch_size: args.batch_size,
-        gamma: args.gamma,
-        train_freq: args.train_freq,
-        gradient_steps: args.gradient_steps,
-        exploration: match args.exploration_schedule.as_str() {
-            "exponential" => Exploration::Exponential {
-                initial: args.exploration_initial,
-                final_eps: args.exploration_final,
-                decay: args.exploration_decay,
-            },
-            "linear" => Exploration::linear_by(
-                args.exploration_initial,
-                args.exploration_final,
-                args.exploration_decay,
-            )?,
-            other => {
-                anyhow::bail!("unknown --exploration-schedule '{other}' (exponential or linear)")
-            }
-        },
-        hidden_sizes: args.hidden.clone(),
-        loss: match args.loss.as_str() {
-            "mse" => LossKind::Mse,
-            "huber" => LossKind::Huber,
-            other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
-        },
-        max_grad_norm: None,
-        double_dqn: args.double_dqn,
-        seed: args.seed,
-        target_update_unit: match args.target_update_unit.as_str() {
-            "episodes" => TargetUpdateUnit::Manual,
-            "gradient-steps" => TargetUpdateUnit::GradientSteps,
-            other => {
-                anyhow::bail!("unknown --target-update-unit '{other}' (episodes or gradient-steps)")
-            }
-        },
-        target_update_interval: usize::try_from(args.target_update_interval).map_err(|_| {
-            anyhow::anyhow!("--target-update-interval does not fit this machine's usize")
-        })?,
-        ..DqnConfig::default()
-    };
-    let mut config = config;
-    args.conventions.apply(&mut config)?;
+    let config = args.dqn_config()?;
     let scale = args.obs_scale;
     if !scale.is_finite() || scale <= 0.0 {
         anyhow::bail!("--obs-scale must be finite and > 0, got {scale}");

@@ -14,6 +14,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use anyhow::Context as _;
 use clap::Parser;
 use serde::{Deserialize, Serialize};
 
@@ -75,7 +76,11 @@ fn stage(
     let task = match program {
         "train_driving" => {
             argv.extend(["--out".into(), dir.display().to_string()]);
-            Task::Driving(Box::new(DrivingArgs::try_parse_from(&argv)?))
+            let args = DrivingArgs::try_parse_from(&argv)?;
+            // Checked now, so that a flag no agent can take fails before any stage runs.
+            args.dqn_config()
+                .with_context(|| format!("stage {name} ({program})"))?;
+            Task::Driving(Box::new(args))
         }
         "train_selection" | "train_cooperative" => {
             if program == "train_cooperative" {
@@ -85,7 +90,10 @@ fn stage(
                 );
             }
             argv.extend(["--out".into(), dir.display().to_string()]);
-            Task::Selection(Box::new(SelectionArgs::try_parse_from(&argv)?))
+            let args = SelectionArgs::try_parse_from(&argv)?;
+            args.dqn_config()
+                .with_context(|| format!("stage {name} ({program})"))?;
+            Task::Selection(Box::new(args))
         }
         "average_networks" => Task::Average(AverageArgs::try_parse_from(&argv)?),
         "select_driver" => Task::Select(SelectDriverArgs::try_parse_from(&argv)?),
@@ -971,6 +979,36 @@ mod tests {
 
     fn commands(stages: &[Stage]) -> Vec<String> {
         stages.iter().map(|s| s.command.clone()).collect()
+    }
+
+    #[test]
+    fn a_flag_no_agent_can_take_is_refused_when_the_recipe_is_planned() {
+        let out = Path::new("runs/x");
+        // Passed on to every trainer: refused at the first trainer stage, named.
+        let zero_batch = Passthrough {
+            all: vec!["--batch-size".into(), "0".into()],
+            ..Default::default()
+        };
+        let e = shipped(out, Size::Full, &zero_batch).unwrap_err();
+        let e = format!("{e:#}");
+        assert!(
+            e.contains("stage driving-1 (train_driving)") && e.contains("batch_size"),
+            "{e}"
+        );
+        let e = format!("{:#}", paper(out, Size::Full, &zero_batch).unwrap_err());
+        assert!(e.contains("stage driving (train_driving)"), "{e}");
+        // An ε ramp too long to count, passed on to the selection stages only: paper_with's
+        // own check (finite, in (0, 1)) lets it through; the plan's check refuses it.
+        let slow = PaperOptions {
+            exploration_decay: Some(1e-300),
+            ..Default::default()
+        };
+        let e = paper_with(out, Size::Full, &Passthrough::default(), &slow).unwrap_err();
+        let e = format!("{e:#}");
+        assert!(
+            e.contains("stage selection (train_selection)") && e.contains("exploration"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -80,7 +80,10 @@ impl Exploration {
         if ticks > u64::MAX as f64 {
             return Err(DqnError::config(
                 "exploration",
-                format!("a ramp of {ticks} ticks is too long"),
+                format!(
+                    "a ramp of {ticks:.3e} ticks (from {initial} to {final_eps} by {per_tick:e} \
+                     per tick) is longer than a u64 counts"
+                ),
             ));
         }
         let e = Exploration::Linear {
