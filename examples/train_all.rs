@@ -35,7 +35,10 @@
 //! last network of each run; `--paper-exploration-decay 5e-7` lets ε fall at the authors' code's
 //! rate instead of the paper's 1e-5 per gradient step, and `--paper-driver FILE` trains and
 //! validates the 1h5t and 2h5t stages under FILE instead of the paper's own driving stage;
-//! `--paper-target-copy table-episodes` reads the Table's C (1 and 10) in episodes.
+//! `--paper-target-copy table-episodes` reads the Table's C (1 and 10) in episodes;
+//! `--paper-driving-buffer-size N` and `--paper-driving-exploration-decay D` change the
+//! paper's driving stage (its replay capacity; a linear ε ramp per gradient step as in the
+//! authors' template), two departures that let it learn (docs/REPRODUCTION.md §3).
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -94,6 +97,15 @@ struct Args {
     /// episodes) [default: authors].
     #[arg(long, value_enum)]
     paper_target_copy: Option<recipe::TargetCopy>,
+    /// The paper recipe's driving stage with this replay capacity instead of the Table's
+    /// 10,000 transitions (a departure from the paper, e.g. 100000) [default: 10000].
+    #[arg(long)]
+    paper_driving_buffer_size: Option<usize>,
+    /// The paper recipe's driving stage with ε falling linearly by this much per gradient
+    /// step from 0.1 to 0.01, as the authors' agent template does (5e-7) [default: the Table's
+    /// constant 0.1].
+    #[arg(long)]
+    paper_driving_exploration_decay: Option<f64>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -155,6 +167,8 @@ impl Args {
             || self.paper_exploration_decay.is_some()
             || self.paper_driver.is_some()
             || self.paper_target_copy.is_some()
+            || self.paper_driving_buffer_size.is_some()
+            || self.paper_driving_exploration_decay.is_some()
     }
 }
 
@@ -227,7 +241,8 @@ fn run() -> Result<()> {
                 "shipped" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
-                         --paper-target-copy and --paper-driver are options of --recipe paper"
+                         --paper-target-copy, --paper-driver, --paper-driving-buffer-size and \
+                         --paper-driving-exploration-decay are options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -250,6 +265,8 @@ fn run() -> Result<()> {
                         exploration_decay: args.paper_exploration_decay,
                         driver: args.paper_driver.clone(),
                         target_copy: args.paper_target_copy.unwrap_or_default(),
+                        driving_buffer_size: args.paper_driving_buffer_size,
+                        driving_exploration_decay: args.paper_driving_exploration_decay,
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

@@ -488,9 +488,10 @@ pub enum TargetCopy {
     TableEpisodes,
 }
 
-/// Options of the paper recipe, where the paper is silent. `Default` is `train_all --recipe
-/// paper`'s recipe.
+/// Options of the paper recipe: readings where the paper is silent, and two departures from
+/// it in the driving stage (`driving_*`). `Default` is `train_all --recipe paper`'s recipe.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct PaperOptions {
     /// How often the 1h5t and 2h5t stages take a gradient step (the same at 1h5t, with one
     /// herder).
@@ -500,6 +501,14 @@ pub struct PaperOptions {
     pub exploration_decay: Option<f64>,
     /// What C counts.
     pub target_copy: TargetCopy,
+    /// The driving stage's replay capacity instead of the paper's Table's 10,000 transitions
+    /// (about five of its 2000-step episodes; session 13 found it the choice that stops the
+    /// driving stage learning here).
+    pub driving_buffer_size: Option<usize>,
+    /// Let the driving stage's ε fall linearly by this much per gradient step from the
+    /// Table's 0.1 to 0.01, as the authors' agent template does (5e-7); the Table gives this
+    /// network no decay, so by default ε stays 0.1.
+    pub driving_exploration_decay: Option<f64>,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
@@ -543,6 +552,22 @@ pub struct PaperOptions {
 /// assert!(table[2].command.contains("--target-update-unit episodes --target-update-interval 10 "));
 /// let missing = PaperOptions { driver: Some("no/such.safetensors".into()), ..Default::default() };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &missing).is_err());
+/// // Two departures in the driving stage: a bigger buffer and the authors' ε ramp.
+/// let learns = PaperOptions {
+///     driving_buffer_size: Some(100_000),
+///     driving_exploration_decay: Some(5e-7),
+///     ..Default::default()
+/// };
+/// let learns = recipe::paper_with(out, Size::Full, &Passthrough::default(), &learns)?;
+/// assert!(learns[0].command.contains(" --buffer-size 100000 --exploration-clock gradient-steps --exploration-decay 0.0000005 "));
+/// assert_eq!(learns[2].command, decision[2].command);
+/// // A buffer smaller than the 1000 transitions learning starts at is refused, named.
+/// let tiny = PaperOptions { driving_buffer_size: Some(10), ..Default::default() };
+/// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &tiny).unwrap_err();
+/// assert!(format!("{e:#}").contains("--paper-driving-buffer-size"));
+/// // Nothing to change when a driver is given instead of trained.
+/// let both = PaperOptions { driving_buffer_size: Some(100_000), ..shipped };
+/// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &both).is_err());
 /// # Ok::<(), anyhow::Error>(())
 /// ```
 pub fn paper_with(
@@ -607,20 +632,46 @@ pub fn paper_with(
             p("driving", "driving.safetensors"),
         )
     };
+    let driving_departures =
+        options.driving_buffer_size.is_some() || options.driving_exploration_decay.is_some();
     let driving = match &options.driver {
-        None => stage(
-            "driving",
-            &[],
-            "train_driving",
-            driving_trainer(
-                format!(
-                    "--seed 0 {authors} {copy_driving} --eval-every 0 --episodes {}",
-                    n(2000, 4)
+        None => {
+            let mut departures = String::new();
+            if let Some(b) = options.driving_buffer_size {
+                departures += &format!(" --buffer-size {b}");
+            }
+            if let Some(d) = options.driving_exploration_decay {
+                departures +=
+                    &format!(" --exploration-clock gradient-steps --exploration-decay {d}");
+            }
+            stage(
+                "driving",
+                &[],
+                "train_driving",
+                driving_trainer(
+                    format!(
+                        "--seed 0 {authors} {copy_driving}{departures} --eval-every 0 \
+                         --episodes {}",
+                        n(2000, 4)
+                    ),
+                    shrink_driving,
                 ),
-                shrink_driving,
-            ),
-            out,
-        )?,
+                out,
+            )
+            .with_context(|| {
+                if driving_departures {
+                    "the paper recipe's driving stage with --paper-driving-buffer-size / \
+                     --paper-driving-exploration-decay"
+                } else {
+                    "the paper recipe's driving stage"
+                }
+            })?
+        }
+        Some(_) if driving_departures => anyhow::bail!(
+            "paper driver (--paper-driver) replaces the driving stage, so \
+             --paper-driving-buffer-size and --paper-driving-exploration-decay have nothing to \
+             change; give one or the other"
+        ),
         Some(file) => {
             let file = file.display().to_string();
             if file.is_empty() || file.contains(char::is_whitespace) {
