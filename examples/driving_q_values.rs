@@ -106,8 +106,7 @@ fn run() -> Result<()> {
     )?);
     let mut rows = Vec::new();
     for path in &args.driver {
-        let net = PlainMlp::from_safetensors_file(path)
-            .with_context(|| format!("reading {}", path.display()))?;
+        let net = PlainMlp::from_safetensors_file(path)?;
         let mut env = DrivingEnv::new(cfg)?;
         for (i, &(h, t)) in states.iter().enumerate() {
             let i = i as u64;

@@ -2,7 +2,9 @@
 //! backtrace (whatever `RUST_BACKTRACE` says); and when a reader closes their standard output
 //! early (`… | head`), silently, like any Unix tool ([`main`]).
 
-/// The error and its cause chain as one line: `error: <e>: <cause>: <cause>…`.
+/// The error and its cause chain as one line: `error: <e>: <cause>: <cause>…`. A cause that
+/// the line already ends with (an error whose message includes its own source, as many
+/// libraries' do) is not repeated.
 ///
 /// ```
 /// use anyhow::Context;
@@ -12,11 +14,20 @@
 /// let line = shepherd_rl::cli::error_line(&e);
 /// assert!(line.starts_with("error: loading network '/nonexistent/net.safetensors': "));
 /// assert!(!line.contains('\n') && !line.contains("backtrace"));
+/// // plain-mlp's I/O error names its source in its message: said once.
+/// let e = anyhow::Error::from(
+///     shepherd_rl::mlp::PlainMlp::from_safetensors_file("/nonexistent/net.safetensors").unwrap_err(),
+/// );
+/// let line = shepherd_rl::cli::error_line(&e);
+/// assert_eq!(line.matches("No such file").count(), 1, "{line}");
 /// ```
 pub fn error_line(e: &anyhow::Error) -> String {
     let mut line = format!("error: {e}");
     for cause in e.chain().skip(1) {
-        line += &format!(": {cause}");
+        let cause = cause.to_string();
+        if !line.ends_with(&cause) {
+            line += &format!(": {cause}");
+        }
     }
     line.replace('\n', " ")
 }
