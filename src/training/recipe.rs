@@ -111,6 +111,20 @@ fn flags(s: &str) -> Vec<String> {
     s.split_whitespace().map(String::from).collect()
 }
 
+/// The recipes write their stages' command lines as text and split them on whitespace
+/// ([`flags`]), so a path in them must have none: checked for `what` (a flag's name) before
+/// any stage is made, instead of a stage failing on a path cut in two.
+fn no_whitespace(what: &str, path: &Path) -> anyhow::Result<()> {
+    let text = path.display().to_string();
+    if text.is_empty() || text.contains(char::is_whitespace) {
+        anyhow::bail!(
+            "{what} '{text}': the recipe's command lines are split on whitespace, so the path \
+             must be non-empty and have none"
+        );
+    }
+    Ok(())
+}
+
 /// Flags passed on to a recipe's trainer stages, after the recipe's own (so they override
 /// them): how `train_all --sigma 0.8 --targets 4` retrains everything for another model.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -165,6 +179,7 @@ pub fn shipped_with(
     extra: &Passthrough,
     options: &ShippedOptions,
 ) -> anyhow::Result<Vec<Stage>> {
+    no_whitespace("--out", out)?;
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     // The driver of the selection, cooperative-base and cooperative-shaped stages.
     let sd = match options.selection_driver {
@@ -576,6 +591,7 @@ pub fn paper_with(
     extra: &Passthrough,
     options: &PaperOptions,
 ) -> anyhow::Result<Vec<Stage>> {
+    no_whitespace("--out", out)?;
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     let quick = size == Size::Quick;
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
@@ -673,13 +689,8 @@ pub fn paper_with(
              change; give one or the other"
         ),
         Some(file) => {
+            no_whitespace("paper driver (--paper-driver)", file)?;
             let file = file.display().to_string();
-            if file.is_empty() || file.contains(char::is_whitespace) {
-                anyhow::bail!(
-                    "paper driver (--paper-driver) '{file}': the recipe's command lines are \
-                     split on whitespace, so the path must be non-empty and have none"
-                );
-            }
             if !Path::new(&file).is_file() {
                 anyhow::bail!("paper driver (--paper-driver) '{file}' is not a file");
             }
@@ -1030,6 +1041,15 @@ mod tests {
 
     fn commands(stages: &[Stage]) -> Vec<String> {
         stages.iter().map(|s| s.command.clone()).collect()
+    }
+
+    #[test]
+    fn an_out_with_whitespace_is_refused_by_both_recipes() {
+        let out = Path::new("my runs/x");
+        let e = shipped(out, Size::Full, &Passthrough::default()).unwrap_err();
+        assert!(e.to_string().starts_with("--out 'my runs/x'"), "{e}");
+        assert!(paper(out, Size::Full, &Passthrough::default()).is_err());
+        assert!(paper(Path::new(""), Size::Full, &Passthrough::default()).is_err());
     }
 
     #[test]
