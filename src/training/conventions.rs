@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dqn::{DqnConfig, ExplorationClock, OptimizerKind, ReplaySampling};
+use crate::dqn::{DqnConfig, ExplorationClock, LossKind, OptimizerKind, ReplaySampling};
 
 /// Optimiser, replay sampling and ε clock (flattened into each trainer's flags).
 #[derive(clap::Args, Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,5 +68,36 @@ impl AgentConventions {
             ),
         };
         Ok(())
+    }
+}
+
+/// The trainers' `--loss` (mse or huber).
+pub(crate) fn loss(name: &str) -> anyhow::Result<LossKind> {
+    match name {
+        "mse" => Ok(LossKind::Mse),
+        "huber" => Ok(LossKind::Huber),
+        other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
+    }
+}
+
+/// The trainers' `--target-update-interval` C: at least 1, and a `usize`.
+pub(crate) fn target_update_interval(c: u64) -> anyhow::Result<usize> {
+    if c == 0 {
+        anyhow::bail!("--target-update-interval must be >= 1 (the target network's period), got 0");
+    }
+    usize::try_from(c)
+        .map_err(|_| anyhow::anyhow!("--target-update-interval does not fit this machine's usize"))
+}
+
+impl AgentConventions {
+    /// `config` with these conventions set ([`AgentConventions::apply`]) and checked
+    /// ([`DqnConfig::validate`]): the last step of each trainer's `dqn_config`.
+    pub(crate) fn finish(&self, mut config: DqnConfig) -> anyhow::Result<DqnConfig> {
+        use anyhow::Context as _;
+        self.apply(&mut config)?;
+        config
+            .validate()
+            .context("the DQN configuration these flags give")?;
+        Ok(config)
     }
 }

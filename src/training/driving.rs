@@ -39,7 +39,7 @@ use super::{
     BestNetwork, BestRecord, ResumeArgs, Selection, TrainingAverage, check_resumed_config, finite,
     one, safetensors_bytes, write_result,
 };
-use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
+use crate::dqn::{DqnAgent, DqnConfig, Exploration, TargetUpdateUnit, Transition};
 use crate::env::{
     DrivingConfig, DrivingEnv, DrivingReward, EpisodeRecord, FirstVisible, MlpDriver, Scenario,
     ValidationConfig, episode_rng, protocol::driving_training_ics, validate,
@@ -351,11 +351,8 @@ impl DrivingArgs {
     /// # Ok::<(), anyhow::Error>(())
     /// ```
     pub fn dqn_config(&self) -> Result<DqnConfig> {
-        if self.target_update_interval == 0 {
-            anyhow::bail!(
-                "--target-update-interval must be >= 1 (the target network's period), got 0"
-            );
-        }
+        let target_update_interval =
+            super::conventions::target_update_interval(self.target_update_interval)?;
         let config = DqnConfig {
             learning_rate: self.learning_rate,
             buffer_size: self.buffer_size,
@@ -376,11 +373,7 @@ impl DrivingArgs {
                 .context("--exploration-decay, --exploration-rate, --exploration-final")?,
             },
             hidden_sizes: self.hidden.clone(),
-            loss: match self.loss.as_str() {
-                "mse" => LossKind::Mse,
-                "huber" => LossKind::Huber,
-                other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
-            },
+            loss: super::conventions::loss(&self.loss)?,
             max_grad_norm: self.max_grad_norm,
             double_dqn: self.double_dqn,
             seed: self.seed,
@@ -392,16 +385,10 @@ impl DrivingArgs {
                     "unknown --target-update-unit '{other}' (episodes, steps or gradient-steps)"
                 ),
             },
-            target_update_interval: usize::try_from(self.target_update_interval)
-                .context("--target-update-interval does not fit this machine's usize")?,
+            target_update_interval,
             ..DqnConfig::default()
         };
-        let mut config = config;
-        self.conventions.apply(&mut config)?;
-        config
-            .validate()
-            .context("the DQN configuration these flags give")?;
-        Ok(config)
+        self.conventions.finish(config)
     }
 }
 

@@ -11,7 +11,7 @@ use clap::Parser;
 use serde::{Deserialize, Serialize};
 use shepherd_sim::rand::Rng;
 
-use crate::dqn::{DqnAgent, DqnConfig, Exploration, LossKind, TargetUpdateUnit, Transition};
+use crate::dqn::{DqnAgent, DqnConfig, Exploration, TargetUpdateUnit, Transition};
 use crate::env::{
     CooperationTracker, DrivingController, EnvConfig, HysteresisSelector, MlpDriver, MlpSelector,
     Scenario, ShepherdingEnv, Sticky, TargetSelector, ValidationConfig, episode_rng,
@@ -775,11 +775,8 @@ impl SelectionArgs {
     /// ```
     pub fn dqn_config(&self) -> anyhow::Result<DqnConfig> {
         use anyhow::Context as _;
-        if self.target_update_interval == 0 {
-            anyhow::bail!(
-                "--target-update-interval must be >= 1 (the target network's period), got 0"
-            );
-        }
+        let target_update_interval =
+            conventions::target_update_interval(self.target_update_interval)?;
         let config = DqnConfig {
             learning_rate: self.learning_rate,
             buffer_size: self.buffer_size,
@@ -807,11 +804,7 @@ impl SelectionArgs {
                 }
             },
             hidden_sizes: self.hidden.clone(),
-            loss: match self.loss.as_str() {
-                "mse" => LossKind::Mse,
-                "huber" => LossKind::Huber,
-                other => anyhow::bail!("unknown --loss '{other}' (mse or huber)"),
-            },
+            loss: conventions::loss(&self.loss)?,
             max_grad_norm: None,
             double_dqn: self.double_dqn,
             seed: self.seed,
@@ -824,17 +817,10 @@ impl SelectionArgs {
                     )
                 }
             },
-            target_update_interval: usize::try_from(self.target_update_interval).map_err(|_| {
-                anyhow::anyhow!("--target-update-interval does not fit this machine's usize")
-            })?,
+            target_update_interval,
             ..DqnConfig::default()
         };
-        let mut config = config;
-        self.conventions.apply(&mut config)?;
-        config
-            .validate()
-            .context("the DQN configuration these flags give")?;
-        Ok(config)
+        self.conventions.finish(config)
     }
 }
 
