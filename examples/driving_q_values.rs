@@ -11,7 +11,8 @@
 //! training code. For `--states` states (herder and target at rest, each on the validation disc:
 //! radius uniform in [0, `--radius`], angle uniform; state i from the stream (`--seed`, i)),
 //! each network's max-Q is set beside the mean over `--rollouts` rollouts (stream (`--seed`,
-//! 2^40 + i·rollouts + k); the paper's horizon and its termination after N_t steps in the goal)
+//! 2^40 + i·rollouts + k); the paper's horizon and its termination after N_t steps in the goal,
+//! or `--horizon` and `--settle-steps`)
 //! of G under the paper's text weights (k1 = 0.5 on |T − H|, k2 = 1 on |T|) and under its
 //! equation's (1 on |T − H|, 0.5 on |T|), both along the same trajectory. States are grouped by
 //! the target's distance from the goal. Prints one table; `--out FILE.json` writes every state.
@@ -44,6 +45,14 @@ struct Args {
     /// Radius of the disc the herder and the target start in.
     #[arg(long, default_value_t = 50.0)]
     radius: f64,
+    /// Horizon N_h of the rollouts (the paper's 2000).
+    #[arg(long, default_value_t = 2000)]
+    horizon: u64,
+    /// The rollouts end after this many consecutive steps with the target in the goal (the
+    /// paper's N_t = 200); more than `--horizon` reads the reward as never ending an episode
+    /// early, to ask which termination a network's Q-values near the goal fit.
+    #[arg(long, default_value_t = 200)]
+    settle_steps: u64,
     /// Discount γ of the returns (the paper's 0.99).
     #[arg(long, default_value_t = 0.99)]
     gamma: f64,
@@ -77,7 +86,11 @@ fn run() -> Result<()> {
     if args.gamma > 1.0 || args.states == 0 || args.rollouts == 0 {
         anyhow::bail!("--gamma must be in (0, 1], --states and --rollouts at least 1");
     }
-    let cfg = DrivingConfig::default();
+    let cfg = DrivingConfig {
+        horizon: args.horizon,
+        settle_steps: args.settle_steps,
+        ..DrivingConfig::default()
+    };
     let text = cfg.reward;
     let equation = DrivingReward {
         herder_target_distance: text.target_goal_distance,
