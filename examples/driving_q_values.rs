@@ -23,7 +23,9 @@ use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng;
 use serde::Serialize;
-use shepherd_rl::env::{DrivingConfig, DrivingEnv, DrivingReward, episode_rng};
+use shepherd_rl::env::{
+    DrivingConfig, DrivingEnv, DrivingReward, driving_observation, episode_rng,
+};
 use shepherd_rl::mlp::PlainMlp;
 use shepherd_rl::sim::{State, Vec2};
 
@@ -61,6 +63,9 @@ struct Args {
     out: Option<PathBuf>,
 }
 
+/// The first random stream of the rollouts (the states' streams are 0, 1, …).
+const ROLLOUT_STREAMS: u64 = 1 << 40;
+
 #[derive(Serialize)]
 struct Row {
     driver: String,
@@ -85,6 +90,21 @@ fn run() -> Result<()> {
     }
     if args.gamma > 1.0 || args.states == 0 || args.rollouts == 0 {
         anyhow::bail!("--gamma must be in (0, 1], --states and --rollouts at least 1");
+    }
+    // The rollouts' streams 2^40 + i·rollouts + k must count without overflow and stay apart
+    // from the states' streams 0..states.
+    if args.states > ROLLOUT_STREAMS
+        || args
+            .states
+            .checked_mul(args.rollouts)
+            .and_then(|n| n.checked_add(ROLLOUT_STREAMS))
+            .is_none()
+    {
+        anyhow::bail!(
+            "--states {} × --rollouts {} is too many to give each its own random stream",
+            args.states,
+            args.rollouts
+        );
     }
     let cfg = DrivingConfig {
         horizon: args.horizon,
@@ -124,12 +144,11 @@ fn run() -> Result<()> {
         for (i, &(h, t)) in states.iter().enumerate() {
             let i = i as u64;
             let start = State::at_rest(vec![h], vec![t])?;
-            let (obs, _) = env.reset_to(start.clone(), episode_rng(args.seed, 0))?;
-            let q = net.forward(&obs)?;
+            let q = net.forward(&driving_observation(h, t, Vec2::zeros()))?;
             let max_q = q.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
             let (mut g_text, mut g_eq) = (0.0, 0.0);
             for k in 0..args.rollouts {
-                let stream = (1u64 << 40) + i * args.rollouts + k;
+                let stream = ROLLOUT_STREAMS + i * args.rollouts + k;
                 let (mut obs, _) = env.reset_to(start.clone(), episode_rng(args.seed, stream))?;
                 let mut discount = 1.0;
                 loop {
