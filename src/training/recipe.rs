@@ -532,6 +532,18 @@ pub struct PaperOptions {
     pub driver: Option<PathBuf>,
 }
 
+/// A paper option's ε fall per gradient step, checked: a finite number in (0, 1) (ε starts
+/// at most at 1, so a fall of 1 or more per step is no ramp). One check for both the
+/// selection stages' and the driving stage's option; the plan's check of each stage's
+/// `DqnConfig` then refuses a ramp too long to count.
+fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
+    if d.is_finite() && d > 0.0 && d < 1.0 {
+        Ok(d)
+    } else {
+        anyhow::bail!("paper {name} must be a finite number in (0, 1), got {d}")
+    }
+}
+
 /// [`paper`] with `options` (the default options give the same stages).
 ///
 /// ```
@@ -627,10 +639,9 @@ pub fn paper_with(
     };
     let decay = match options.exploration_decay {
         None => String::new(),
-        Some(d) if d.is_finite() && d > 0.0 && d < 1.0 => format!(" --exploration-decay {d}"),
-        Some(d) => anyhow::bail!(
-            "paper exploration_decay (--paper-exploration-decay) must be a finite number in \
-             (0, 1), got {d}"
+        Some(d) => format!(
+            " --exploration-decay {}",
+            exploration_decay("exploration_decay (--paper-exploration-decay)", d)?
         ),
     };
     let selection = |herders: u64, episodes: u64| {
@@ -657,6 +668,10 @@ pub fn paper_with(
                 departures += &format!(" --buffer-size {b}");
             }
             if let Some(d) = options.driving_exploration_decay {
+                let d = exploration_decay(
+                    "driving_exploration_decay (--paper-driving-exploration-decay)",
+                    d,
+                )?;
                 departures +=
                     &format!(" --exploration-clock gradient-steps --exploration-decay {d}");
             }
@@ -1080,6 +1095,38 @@ mod tests {
             e.contains("stage selection (train_selection)") && e.contains("exploration"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn both_exploration_decay_options_take_only_a_fall_in_zero_to_one() {
+        let out = Path::new("runs/x");
+        let plan = |o: PaperOptions| paper_with(out, Size::Full, &Passthrough::default(), &o);
+        for d in [1.0, 1.5, 0.0, -1e-5, f64::NAN, f64::INFINITY] {
+            let selection = plan(PaperOptions {
+                exploration_decay: Some(d),
+                ..Default::default()
+            });
+            let e = format!("{:#}", selection.unwrap_err());
+            assert!(
+                e.contains("--paper-exploration-decay") && e.contains("(0, 1)"),
+                "{e}"
+            );
+            let driving = plan(PaperOptions {
+                driving_exploration_decay: Some(d),
+                ..Default::default()
+            });
+            let e = format!("{:#}", driving.unwrap_err());
+            assert!(
+                e.contains("--paper-driving-exploration-decay") && e.contains("(0, 1)"),
+                "{e}"
+            );
+        }
+        let fine = plan(PaperOptions {
+            driving_exploration_decay: Some(0.5),
+            ..Default::default()
+        })
+        .unwrap();
+        assert!(fine[0].command.contains(" --exploration-decay 0.5 "));
     }
 
     #[test]
