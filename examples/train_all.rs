@@ -38,7 +38,8 @@
 //! `--paper-target-copy table-episodes` reads the Table's C (1 and 10) in episodes;
 //! `--paper-driving-buffer-size N` and `--paper-driving-exploration-decay D` change the
 //! paper's driving stage (its replay capacity; a linear ε ramp per gradient step as in the
-//! authors' template), two departures that let it learn (docs/REPRODUCTION.md §3).
+//! authors' template), two departures that let it learn (docs/REPRODUCTION.md §3), and
+//! `--paper-driving-eval-every N` keeps its best greedy evaluation instead of its last network.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -106,6 +107,11 @@ struct Args {
     /// constant 0.1].
     #[arg(long)]
     paper_driving_exploration_decay: Option<f64>,
+    /// The paper recipe's driving stage keeps the network of its best greedy evaluation (100
+    /// episodes every this many training episodes, e.g. 50 as the shipped recipe's stage 1)
+    /// instead of its last network [default: the last network, the paper's].
+    #[arg(long)]
+    paper_driving_eval_every: Option<u64>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -169,6 +175,7 @@ impl Args {
             || self.paper_target_copy.is_some()
             || self.paper_driving_buffer_size.is_some()
             || self.paper_driving_exploration_decay.is_some()
+            || self.paper_driving_eval_every.is_some()
     }
 }
 
@@ -241,8 +248,9 @@ fn run() -> Result<()> {
                 "shipped" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
-                         --paper-target-copy, --paper-driver, --paper-driving-buffer-size and \
-                         --paper-driving-exploration-decay are options of --recipe paper"
+                         --paper-target-copy, --paper-driver, --paper-driving-buffer-size, \
+                         --paper-driving-exploration-decay and --paper-driving-eval-every are \
+                         options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -267,6 +275,7 @@ fn run() -> Result<()> {
                         target_copy: args.paper_target_copy.unwrap_or_default(),
                         driving_buffer_size: args.paper_driving_buffer_size,
                         driving_exploration_decay: args.paper_driving_exploration_decay,
+                        driving_eval_every: args.paper_driving_eval_every,
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

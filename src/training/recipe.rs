@@ -524,6 +524,11 @@ pub struct PaperOptions {
     /// Table's 0.1 to 0.01, as the authors' agent template does (5e-7); the Table gives this
     /// network no decay, so by default ε stays 0.1.
     pub driving_exploration_decay: Option<f64>,
+    /// Keep the driving network of the best greedy evaluation (100 episodes of the validation
+    /// protocol every this many training episodes, as the shipped recipe's stage 1 does)
+    /// instead of the run's last network, the paper's result (a third departure; the
+    /// evaluations use their own random streams, so the training run is the same).
+    pub driving_eval_every: Option<u64>,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
@@ -588,6 +593,12 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 /// let learns = recipe::paper_with(out, Size::Full, &Passthrough::default(), &learns)?;
 /// assert!(learns[0].command.contains(" --buffer-size 100000 --exploration-clock gradient-steps --exploration-decay 0.0000005 "));
 /// assert_eq!(learns[2].command, decision[2].command);
+/// // A third: the network of the best greedy evaluation instead of the last one.
+/// let best = PaperOptions { driving_eval_every: Some(50), ..Default::default() };
+/// let best = recipe::paper_with(out, Size::Full, &Passthrough::default(), &best)?;
+/// assert_eq!(best[0].command, decision[0].command.replace("--eval-every 0 ", "--eval-every 50 "));
+/// let never = PaperOptions { driving_eval_every: Some(0), ..Default::default() };
+/// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &never).is_err());
 /// // A buffer smaller than the 1000 transitions learning starts at is refused, named.
 /// let tiny = PaperOptions { driving_buffer_size: Some(10), ..Default::default() };
 /// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &tiny).unwrap_err();
@@ -659,8 +670,9 @@ pub fn paper_with(
             p("driving", "driving.safetensors"),
         )
     };
-    let driving_departures =
-        options.driving_buffer_size.is_some() || options.driving_exploration_decay.is_some();
+    let driving_departures = options.driving_buffer_size.is_some()
+        || options.driving_exploration_decay.is_some()
+        || options.driving_eval_every.is_some();
     let driving = match &options.driver {
         None => {
             let mut departures = String::new();
@@ -675,13 +687,21 @@ pub fn paper_with(
                 departures +=
                     &format!(" --exploration-clock gradient-steps --exploration-decay {d}");
             }
+            let eval_every = match options.driving_eval_every {
+                None => 0,
+                Some(0) => anyhow::bail!(
+                    "paper driving_eval_every (--paper-driving-eval-every) must be at least 1 \
+                     (leave it out for the run's last network, the paper's)"
+                ),
+                Some(e) => e,
+            };
             stage(
                 "driving",
                 &[],
                 "train_driving",
                 driving_trainer(
                     format!(
-                        "--seed 0 {authors} {copy_driving}{departures} --eval-every 0 \
+                        "--seed 0 {authors} {copy_driving}{departures} --eval-every {eval_every} \
                          --episodes {}",
                         n(2000, 4)
                     ),
@@ -692,7 +712,7 @@ pub fn paper_with(
             .with_context(|| {
                 if driving_departures {
                     "the paper recipe's driving stage with --paper-driving-buffer-size / \
-                     --paper-driving-exploration-decay"
+                     --paper-driving-exploration-decay / --paper-driving-eval-every"
                 } else {
                     "the paper recipe's driving stage"
                 }
@@ -700,8 +720,8 @@ pub fn paper_with(
         }
         Some(_) if driving_departures => anyhow::bail!(
             "paper driver (--paper-driver) replaces the driving stage, so \
-             --paper-driving-buffer-size and --paper-driving-exploration-decay have nothing to \
-             change; give one or the other"
+             --paper-driving-buffer-size, --paper-driving-exploration-decay and \
+             --paper-driving-eval-every have nothing to change; give one or the other"
         ),
         Some(file) => {
             no_whitespace("paper driver (--paper-driver)", file)?;
