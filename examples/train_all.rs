@@ -39,7 +39,8 @@
 //! `--paper-driving-buffer-size N` and `--paper-driving-exploration-decay D` change the
 //! paper's driving stage (its replay capacity; a linear ε ramp per gradient step as in the
 //! authors' template), two departures that let it learn (docs/REPRODUCTION.md §3), and
-//! `--paper-driving-eval-every N` keeps its best greedy evaluation instead of its last network.
+//! `--paper-driving-eval-every N` keeps its best greedy evaluation instead of its last network
+//! (`--paper-driving-eval-p2p-episodes K`: judged also as P2P's driver at 2h5t).
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -112,6 +113,11 @@ struct Args {
     /// instead of its last network [default: the last network, the paper's].
     #[arg(long)]
     paper_driving_eval_every: Option<u64>,
+    /// With --paper-driving-eval-every: each evaluation also runs this many P2P episodes at
+    /// 2h5t with the network as driver, and the best mean of the two success rates is kept (the
+    /// shipped recipe's driving stage 2 rule) [default: the 1h1t evaluation alone].
+    #[arg(long)]
+    paper_driving_eval_p2p_episodes: Option<u64>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -176,6 +182,7 @@ impl Args {
             || self.paper_driving_buffer_size.is_some()
             || self.paper_driving_exploration_decay.is_some()
             || self.paper_driving_eval_every.is_some()
+            || self.paper_driving_eval_p2p_episodes.is_some()
     }
 }
 
@@ -248,9 +255,8 @@ fn run() -> Result<()> {
                 "shipped" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
-                         --paper-target-copy, --paper-driver, --paper-driving-buffer-size, \
-                         --paper-driving-exploration-decay and --paper-driving-eval-every are \
-                         options of --recipe paper"
+                         --paper-target-copy, --paper-driver and the --paper-driving-* options \
+                         are options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -276,6 +282,7 @@ fn run() -> Result<()> {
                         driving_buffer_size: args.paper_driving_buffer_size,
                         driving_exploration_decay: args.paper_driving_exploration_decay,
                         driving_eval_every: args.paper_driving_eval_every,
+                        driving_eval_p2p_episodes: args.paper_driving_eval_p2p_episodes,
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

@@ -529,6 +529,10 @@ pub struct PaperOptions {
     /// instead of the run's last network, the paper's result (a third departure; the
     /// evaluations use their own random streams, so the training run is the same).
     pub driving_eval_every: Option<u64>,
+    /// With `driving_eval_every`: each evaluation also runs this many P2P episodes at 2h5t
+    /// with the network as driver, and the best mean of the two success rates is kept (the
+    /// shipped recipe's driving stage 2 rule: a driver that works among other targets).
+    pub driving_eval_p2p_episodes: Option<u64>,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
@@ -599,6 +603,12 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 /// assert_eq!(best[0].command, decision[0].command.replace("--eval-every 0 ", "--eval-every 50 "));
 /// let never = PaperOptions { driving_eval_every: Some(0), ..Default::default() };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &never).is_err());
+/// // Each evaluation also as P2P's driver at 2h5t (only with the evaluations).
+/// let p2p = PaperOptions { driving_eval_every: Some(50), driving_eval_p2p_episodes: Some(100), ..Default::default() };
+/// let p2p = recipe::paper_with(out, Size::Full, &Passthrough::default(), &p2p)?;
+/// assert!(p2p[0].command.contains(" --eval-p2p-episodes 100 --eval-every 50 "));
+/// let alone = PaperOptions { driving_eval_p2p_episodes: Some(100), ..Default::default() };
+/// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &alone).is_err());
 /// // A buffer smaller than the 1000 transitions learning starts at is refused, named.
 /// let tiny = PaperOptions { driving_buffer_size: Some(10), ..Default::default() };
 /// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &tiny).unwrap_err();
@@ -672,7 +682,8 @@ pub fn paper_with(
     };
     let driving_departures = options.driving_buffer_size.is_some()
         || options.driving_exploration_decay.is_some()
-        || options.driving_eval_every.is_some();
+        || options.driving_eval_every.is_some()
+        || options.driving_eval_p2p_episodes.is_some();
     let driving = match &options.driver {
         None => {
             let mut departures = String::new();
@@ -695,6 +706,18 @@ pub fn paper_with(
                 ),
                 Some(e) => e,
             };
+            match options.driving_eval_p2p_episodes {
+                None => {}
+                Some(_) if options.driving_eval_every.is_none() => anyhow::bail!(
+                    "paper driving_eval_p2p_episodes (--paper-driving-eval-p2p-episodes) adds to \
+                     the driving stage's evaluations: give --paper-driving-eval-every too"
+                ),
+                Some(0) => anyhow::bail!(
+                    "paper driving_eval_p2p_episodes (--paper-driving-eval-p2p-episodes) must be \
+                     at least 1"
+                ),
+                Some(k) => departures += &format!(" --eval-p2p-episodes {k}"),
+            }
             stage(
                 "driving",
                 &[],
@@ -710,18 +733,35 @@ pub fn paper_with(
                 out,
             )
             .with_context(|| {
-                if driving_departures {
-                    "the paper recipe's driving stage with --paper-driving-buffer-size / \
-                     --paper-driving-exploration-decay / --paper-driving-eval-every"
+                // Name the departures given, so a value refused by the stage's own check is
+                // traced to the train_all option that set it.
+                let given: Vec<String> = [
+                    options
+                        .driving_buffer_size
+                        .map(|b| format!("--paper-driving-buffer-size {b}")),
+                    options
+                        .driving_exploration_decay
+                        .map(|d| format!("--paper-driving-exploration-decay {d}")),
+                    options
+                        .driving_eval_every
+                        .map(|e| format!("--paper-driving-eval-every {e}")),
+                    options
+                        .driving_eval_p2p_episodes
+                        .map(|k| format!("--paper-driving-eval-p2p-episodes {k}")),
+                ]
+                .into_iter()
+                .flatten()
+                .collect();
+                if given.is_empty() {
+                    "the paper recipe's driving stage".to_string()
                 } else {
-                    "the paper recipe's driving stage"
+                    format!("the paper recipe's driving stage with {}", given.join(" "))
                 }
             })?
         }
         Some(_) if driving_departures => anyhow::bail!(
             "paper driver (--paper-driver) replaces the driving stage, so \
-             --paper-driving-buffer-size, --paper-driving-exploration-decay and \
-             --paper-driving-eval-every have nothing to change; give one or the other"
+             the --paper-driving-* options have nothing to change; give one or the other"
         ),
         Some(file) => {
             no_whitespace("paper driver (--paper-driver)", file)?;
