@@ -680,10 +680,25 @@ pub fn paper_with(
             p("driving", "driving.safetensors"),
         )
     };
-    let driving_departures = options.driving_buffer_size.is_some()
-        || options.driving_exploration_decay.is_some()
-        || options.driving_eval_every.is_some()
-        || options.driving_eval_p2p_episodes.is_some();
+    // The driving stage's departures given, as train_all's options: one list names them in the
+    // stage's error context and decides whether `--paper-driver` leaves them nothing to change.
+    let driving_departures: Vec<String> = [
+        options
+            .driving_buffer_size
+            .map(|b| format!("--paper-driving-buffer-size {b}")),
+        options
+            .driving_exploration_decay
+            .map(|d| format!("--paper-driving-exploration-decay {d}")),
+        options
+            .driving_eval_every
+            .map(|e| format!("--paper-driving-eval-every {e}")),
+        options
+            .driving_eval_p2p_episodes
+            .map(|k| format!("--paper-driving-eval-p2p-episodes {k}")),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     let driving = match &options.driver {
         None => {
             let mut departures = String::new();
@@ -733,33 +748,18 @@ pub fn paper_with(
                 out,
             )
             .with_context(|| {
-                // Name the departures given, so a value refused by the stage's own check is
-                // traced to the train_all option that set it.
-                let given: Vec<String> = [
-                    options
-                        .driving_buffer_size
-                        .map(|b| format!("--paper-driving-buffer-size {b}")),
-                    options
-                        .driving_exploration_decay
-                        .map(|d| format!("--paper-driving-exploration-decay {d}")),
-                    options
-                        .driving_eval_every
-                        .map(|e| format!("--paper-driving-eval-every {e}")),
-                    options
-                        .driving_eval_p2p_episodes
-                        .map(|k| format!("--paper-driving-eval-p2p-episodes {k}")),
-                ]
-                .into_iter()
-                .flatten()
-                .collect();
-                if given.is_empty() {
+                // A value refused by the stage's own check is traced to the option that set it.
+                if driving_departures.is_empty() {
                     "the paper recipe's driving stage".to_string()
                 } else {
-                    format!("the paper recipe's driving stage with {}", given.join(" "))
+                    format!(
+                        "the paper recipe's driving stage with {}",
+                        driving_departures.join(" ")
+                    )
                 }
             })?
         }
-        Some(_) if driving_departures => anyhow::bail!(
+        Some(_) if !driving_departures.is_empty() => anyhow::bail!(
             "paper driver (--paper-driver) replaces the driving stage, so \
              the --paper-driving-* options have nothing to change; give one or the other"
         ),
