@@ -40,7 +40,9 @@
 //! paper's driving stage (its replay capacity; a linear ε ramp per gradient step as in the
 //! authors' template), two departures that let it learn (docs/REPRODUCTION.md §3), and
 //! `--paper-driving-eval-every N` keeps its best greedy evaluation instead of its last network
-//! (`--paper-driving-eval-p2p-episodes K`: judged also as P2P's driver at 2h5t).
+//! (`--paper-driving-eval-p2p-episodes K`: judged also as P2P's driver at 2h5t);
+//! `--paper-driving-ic-half-widths 50,100` and `--paper-driving-horizon 4000` train it also on
+//! far-away starts, as the shipped recipe's driving stage 2 does.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -118,6 +120,16 @@ struct Args {
     /// shipped recipe's driving stage 2 rule) [default: the 1h1t evaluation alone].
     #[arg(long)]
     paper_driving_eval_p2p_episodes: Option<u64>,
+    /// The paper recipe's driving stage draws its training episodes' initial positions in
+    /// squares of these half-widths, cycled every four episodes (e.g. 50,100 as the shipped
+    /// recipe's stage 2) [default: one square of half-width 50, L/2].
+    #[arg(long, value_delimiter = ',')]
+    paper_driving_ic_half_widths: Option<Vec<f64>>,
+    /// The paper recipe's driving stage's training horizon N_h (e.g. 4000, so that episodes
+    /// that start far away can finish; its evaluations keep the validation protocol's 2000)
+    /// [default: the paper's 2000].
+    #[arg(long)]
+    paper_driving_horizon: Option<u64>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -183,6 +195,8 @@ impl Args {
             || self.paper_driving_exploration_decay.is_some()
             || self.paper_driving_eval_every.is_some()
             || self.paper_driving_eval_p2p_episodes.is_some()
+            || self.paper_driving_ic_half_widths.is_some()
+            || self.paper_driving_horizon.is_some()
     }
 }
 
@@ -279,10 +293,14 @@ fn run() -> Result<()> {
                         exploration_decay: args.paper_exploration_decay,
                         driver: args.paper_driver.clone(),
                         target_copy: args.paper_target_copy.unwrap_or_default(),
-                        driving_buffer_size: args.paper_driving_buffer_size,
-                        driving_exploration_decay: args.paper_driving_exploration_decay,
-                        driving_eval_every: args.paper_driving_eval_every,
-                        driving_eval_p2p_episodes: args.paper_driving_eval_p2p_episodes,
+                        driving: recipe::DrivingDepartures {
+                            buffer_size: args.paper_driving_buffer_size,
+                            exploration_decay: args.paper_driving_exploration_decay,
+                            eval_every: args.paper_driving_eval_every,
+                            eval_p2p_episodes: args.paper_driving_eval_p2p_episodes,
+                            ic_half_widths: args.paper_driving_ic_half_widths.clone(),
+                            horizon: args.paper_driving_horizon,
+                        },
                     },
                 )?,
                 other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),

@@ -337,6 +337,38 @@ pub fn cli_main() -> Result<()> {
 }
 
 impl DrivingArgs {
+    /// The half-widths of the squares the training episodes start in (`--ic-half-widths`, or
+    /// `--ic-half-width` alone), checked: finite, > 0 and within the model's domain. The
+    /// trainer draws from them, and `train_all` calls it for every driving stage before the
+    /// first stage starts.
+    ///
+    /// ```
+    /// use clap::Parser;
+    /// use shepherd_rl::training::driving::DrivingArgs;
+    /// let wide = DrivingArgs::parse_from(["train_driving", "--ic-half-widths", "50,100"]);
+    /// assert_eq!(wide.initial_half_widths()?, [50.0, 100.0]);
+    /// let out = DrivingArgs::parse_from(["train_driving", "--ic-half-widths", "50,300"]);
+    /// assert!(format!("{:#}", out.initial_half_widths().unwrap_err()).contains("--domain-half-width"));
+    /// # Ok::<(), anyhow::Error>(())
+    /// ```
+    pub fn initial_half_widths(&self) -> Result<Vec<f64>> {
+        let half_widths = self
+            .ic_half_widths
+            .clone()
+            .unwrap_or_else(|| vec![self.ic_half_width]);
+        if half_widths.is_empty() || half_widths.iter().any(|w| !w.is_finite() || *w <= 0.0) {
+            anyhow::bail!("--ic-half-widths must be finite and > 0, got {half_widths:?}");
+        }
+        let l = self.model.apply(DrivingConfig::default().model)?.l;
+        if let Some(w) = half_widths.iter().find(|w| **w > l) {
+            anyhow::bail!(
+                "--ic-half-width(s) {w} is wider than the domain's half-width {l} \
+                 (--domain-half-width)"
+            );
+        }
+        Ok(half_widths)
+    }
+
     /// The agent's configuration these flags give, checked ([`DqnConfig::validate`]): the
     /// trainer builds its agent from it, and `train_all` calls it for every driving stage
     /// before the first stage starts.
@@ -431,19 +463,7 @@ fn run_driving(
     let mut env = DrivingEnv::new(env_cfg)?;
     let training_average = TrainingAverage::new(args.keep_best_training_average, args.eval_every)?;
     let config = args.dqn_config()?;
-    let half_widths = args
-        .ic_half_widths
-        .clone()
-        .unwrap_or_else(|| vec![args.ic_half_width]);
-    if half_widths.is_empty() || half_widths.iter().any(|w| !w.is_finite() || *w <= 0.0) {
-        anyhow::bail!("--ic-half-widths must be finite and > 0, got {half_widths:?}");
-    }
-    if let Some(w) = half_widths.iter().find(|w| **w > model.l) {
-        anyhow::bail!(
-            "--ic-half-width(s) {w} is wider than the domain's half-width {} (--domain-half-width)",
-            model.l
-        );
-    }
+    let half_widths = args.initial_half_widths()?;
 
     // Recorded start states: (herder, target) positions.
     let start_states: Vec<(Vec2, Vec2)> = match &args.start_states {

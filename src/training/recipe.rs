@@ -79,6 +79,7 @@ fn stage(
             let args = DrivingArgs::try_parse_from(&argv)?;
             // Checked now, so that a flag no agent can take fails before any stage runs.
             args.dqn_config()
+                .and(args.initial_half_widths())
                 .with_context(|| format!("stage {name} ({program})"))?;
             Task::Driving(Box::new(args))
         }
@@ -503,8 +504,9 @@ pub enum TargetCopy {
     TableEpisodes,
 }
 
-/// Options of the paper recipe: readings where the paper is silent, and two departures from
-/// it in the driving stage (`driving_*`). `Default` is `train_all --recipe paper`'s recipe.
+/// Options of the paper recipe: readings where the paper is silent, and departures from it
+/// in the driving stage ([`PaperOptions::driving`]). `Default` is `train_all --recipe paper`'s
+/// recipe.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PaperOptions {
@@ -516,29 +518,49 @@ pub struct PaperOptions {
     pub exploration_decay: Option<f64>,
     /// What C counts.
     pub target_copy: TargetCopy,
-    /// The driving stage's replay capacity instead of the paper's Table's 10,000 transitions
-    /// (about five of its 2000-step episodes; session 13 found it the choice that stops the
-    /// driving stage learning here).
-    pub driving_buffer_size: Option<usize>,
-    /// Let the driving stage's ε fall linearly by this much per gradient step from the
-    /// Table's 0.1 to 0.01, as the authors' agent template does (5e-7); the Table gives this
-    /// network no decay, so by default ε stays 0.1.
-    pub driving_exploration_decay: Option<f64>,
-    /// Keep the driving network of the best greedy evaluation (100 episodes of the validation
-    /// protocol every this many training episodes, as the shipped recipe's stage 1 does)
-    /// instead of the run's last network, the paper's result (a third departure; the
-    /// evaluations use their own random streams, so the training run is the same).
-    pub driving_eval_every: Option<u64>,
-    /// With `driving_eval_every`: each evaluation also runs this many P2P episodes at 2h5t
-    /// with the network as driver, and the best mean of the two success rates is kept (the
-    /// shipped recipe's driving stage 2 rule: a driver that works among other targets).
-    pub driving_eval_p2p_episodes: Option<u64>,
+    /// Departures from the paper in its driving stage (none by default: the stage as written).
+    pub driving: DrivingDepartures,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
     /// shipped driver, to ask what the paper's method makes of the selection layer under a
     /// driver that works (its own driving stage gives 17 % at 1h1t here).
     pub driver: Option<PathBuf>,
+}
+
+/// Departures from the paper in the paper recipe's driving stage, each `None` by default (the
+/// paper's choice), each a `train_all --paper-driving-*` option. Sessions 28–30 measured what
+/// each changes (docs/REPRODUCTION.md §3).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DrivingDepartures {
+    /// The replay capacity instead of the paper's Table's 10,000 transitions (about five of
+    /// its 2000-step episodes; session 13 found it the choice that stops the driving stage
+    /// learning here).
+    pub buffer_size: Option<usize>,
+    /// Let ε fall linearly by this much per gradient step from the Table's 0.1 to 0.01, as the
+    /// authors' agent template does (5e-7); the Table gives this network no decay, so by
+    /// default ε stays 0.1.
+    pub exploration_decay: Option<f64>,
+    /// Keep the network of the best greedy evaluation (100 episodes of the validation protocol
+    /// every this many training episodes, as the shipped recipe's stage 1 does) instead of the
+    /// run's last network, the paper's result (the evaluations use their own random streams,
+    /// so the training run is the same).
+    pub eval_every: Option<u64>,
+    /// With `eval_every`: each evaluation also runs this many P2P episodes at 2h5t with the
+    /// network as driver, and the best mean of the two success rates is kept (the shipped
+    /// recipe's driving stage 2 rule: a driver that works among other targets).
+    pub eval_p2p_episodes: Option<u64>,
+    /// Draw the training episodes' initial positions in squares of these half-widths, cycled
+    /// every four episodes (`train_driving --ic-half-widths`, e.g. `[50, 100]` as the shipped
+    /// recipe's stage 2), instead of the one square of half-width L/2 = 50 that the trainer
+    /// reads the paper's "uniformly across the plane" as (the plane's own square has half-width
+    /// L = 100, too far for many 2000-step episodes): the driver then also learns the far-away
+    /// targets that other herders push out in multi-target episodes.
+    pub ic_half_widths: Option<Vec<f64>>,
+    /// The training episodes' horizon N_h instead of the paper's 2000 (e.g. 4000, so that the
+    /// episodes that start far away can finish; the evaluations keep the validation protocol's).
+    pub horizon: Option<u64>,
 }
 
 /// A paper option's ε fall per gradient step, checked: a finite number in (0, 1) (ε starts
@@ -557,7 +579,7 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 ///
 /// ```
 /// use std::path::Path;
-/// use shepherd_rl::training::recipe::{self, GradientStepPer, PaperOptions, Passthrough, Size};
+/// use shepherd_rl::training::recipe::{self, DrivingDepartures, GradientStepPer, PaperOptions, Passthrough, Size};
 ///
 /// let out = Path::new("runs/paper");
 /// let per = |g| PaperOptions { gradient_step_per: g, ..Default::default() };
@@ -589,32 +611,42 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 /// let missing = PaperOptions { driver: Some("no/such.safetensors".into()), ..Default::default() };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &missing).is_err());
 /// // Two departures in the driving stage: a bigger buffer and the authors' ε ramp.
-/// let learns = PaperOptions {
-///     driving_buffer_size: Some(100_000),
-///     driving_exploration_decay: Some(5e-7),
+/// let driving = |d: DrivingDepartures| PaperOptions { driving: d, ..Default::default() };
+/// let learns = driving(DrivingDepartures {
+///     buffer_size: Some(100_000),
+///     exploration_decay: Some(5e-7),
 ///     ..Default::default()
-/// };
+/// });
 /// let learns = recipe::paper_with(out, Size::Full, &Passthrough::default(), &learns)?;
 /// assert!(learns[0].command.contains(" --buffer-size 100000 --exploration-clock gradient-steps --exploration-decay 0.0000005 "));
 /// assert_eq!(learns[2].command, decision[2].command);
 /// // A third: the network of the best greedy evaluation instead of the last one.
-/// let best = PaperOptions { driving_eval_every: Some(50), ..Default::default() };
+/// let best = driving(DrivingDepartures { eval_every: Some(50), ..Default::default() });
 /// let best = recipe::paper_with(out, Size::Full, &Passthrough::default(), &best)?;
 /// assert_eq!(best[0].command, decision[0].command.replace("--eval-every 0 ", "--eval-every 50 "));
-/// let never = PaperOptions { driving_eval_every: Some(0), ..Default::default() };
+/// let never = driving(DrivingDepartures { eval_every: Some(0), ..Default::default() });
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &never).is_err());
 /// // Each evaluation also as P2P's driver at 2h5t (only with the evaluations).
-/// let p2p = PaperOptions { driving_eval_every: Some(50), driving_eval_p2p_episodes: Some(100), ..Default::default() };
+/// let p2p = driving(DrivingDepartures { eval_every: Some(50), eval_p2p_episodes: Some(100), ..Default::default() });
 /// let p2p = recipe::paper_with(out, Size::Full, &Passthrough::default(), &p2p)?;
 /// assert!(p2p[0].command.contains(" --eval-p2p-episodes 100 --eval-every 50 "));
-/// let alone = PaperOptions { driving_eval_p2p_episodes: Some(100), ..Default::default() };
+/// let alone = driving(DrivingDepartures { eval_p2p_episodes: Some(100), ..Default::default() });
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &alone).is_err());
+/// // A fourth: a wider initial domain (cycled squares) and a longer horizon for training.
+/// let wide = driving(DrivingDepartures { ic_half_widths: Some(vec![50.0, 100.0]), horizon: Some(4000), ..Default::default() });
+/// let wide = recipe::paper_with(out, Size::Full, &Passthrough::default(), &wide)?;
+/// assert!(wide[0].command.contains(" --ic-half-widths 50,100 --horizon 4000 --eval-every 0 "));
+/// assert_eq!(wide[2].command, decision[2].command);
+/// // Each width must lie within the model's domain (the plane's square, half-width L = 100).
+/// let outside = driving(DrivingDepartures { ic_half_widths: Some(vec![50.0, 1e6]), ..Default::default() });
+/// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &outside).unwrap_err();
+/// assert!(format!("{e:#}").contains("--paper-driving-ic-half-widths 50,1000000"));
 /// // A buffer smaller than the 1000 transitions learning starts at is refused, named.
-/// let tiny = PaperOptions { driving_buffer_size: Some(10), ..Default::default() };
+/// let tiny = driving(DrivingDepartures { buffer_size: Some(10), ..Default::default() });
 /// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &tiny).unwrap_err();
 /// assert!(format!("{e:#}").contains("--paper-driving-buffer-size"));
 /// // Nothing to change when a driver is given instead of trained.
-/// let both = PaperOptions { driving_buffer_size: Some(100_000), ..shipped };
+/// let both = PaperOptions { driving: DrivingDepartures { buffer_size: Some(100_000), ..Default::default() }, ..shipped };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &both).is_err());
 /// # Ok::<(), anyhow::Error>(())
 /// ```
@@ -682,19 +714,21 @@ pub fn paper_with(
     };
     // The driving stage's departures given, as train_all's options: one list names them in the
     // stage's error context and decides whether `--paper-driver` leaves them nothing to change.
+    let dep = &options.driving;
+    let widths = |w: &[f64]| w.iter().map(f64::to_string).collect::<Vec<_>>().join(",");
     let driving_departures: Vec<String> = [
-        options
-            .driving_buffer_size
+        dep.buffer_size
             .map(|b| format!("--paper-driving-buffer-size {b}")),
-        options
-            .driving_exploration_decay
+        dep.exploration_decay
             .map(|d| format!("--paper-driving-exploration-decay {d}")),
-        options
-            .driving_eval_every
+        dep.eval_every
             .map(|e| format!("--paper-driving-eval-every {e}")),
-        options
-            .driving_eval_p2p_episodes
+        dep.eval_p2p_episodes
             .map(|k| format!("--paper-driving-eval-p2p-episodes {k}")),
+        dep.ic_half_widths
+            .as_deref()
+            .map(|w| format!("--paper-driving-ic-half-widths {}", widths(w))),
+        dep.horizon.map(|h| format!("--paper-driving-horizon {h}")),
     ]
     .into_iter()
     .flatten()
@@ -702,36 +736,51 @@ pub fn paper_with(
     let driving = match &options.driver {
         None => {
             let mut departures = String::new();
-            if let Some(b) = options.driving_buffer_size {
+            if let Some(b) = dep.buffer_size {
                 departures += &format!(" --buffer-size {b}");
             }
-            if let Some(d) = options.driving_exploration_decay {
+            if let Some(d) = dep.exploration_decay {
                 let d = exploration_decay(
-                    "driving_exploration_decay (--paper-driving-exploration-decay)",
+                    "driving.exploration_decay (--paper-driving-exploration-decay)",
                     d,
                 )?;
                 departures +=
                     &format!(" --exploration-clock gradient-steps --exploration-decay {d}");
             }
-            let eval_every = match options.driving_eval_every {
+            let eval_every = match dep.eval_every {
                 None => 0,
                 Some(0) => anyhow::bail!(
-                    "paper driving_eval_every (--paper-driving-eval-every) must be at least 1 \
+                    "paper driving.eval_every (--paper-driving-eval-every) must be at least 1 \
                      (leave it out for the run's last network, the paper's)"
                 ),
                 Some(e) => e,
             };
-            match options.driving_eval_p2p_episodes {
+            match dep.eval_p2p_episodes {
                 None => {}
-                Some(_) if options.driving_eval_every.is_none() => anyhow::bail!(
-                    "paper driving_eval_p2p_episodes (--paper-driving-eval-p2p-episodes) adds to \
+                Some(_) if dep.eval_every.is_none() => anyhow::bail!(
+                    "paper driving.eval_p2p_episodes (--paper-driving-eval-p2p-episodes) adds to \
                      the driving stage's evaluations: give --paper-driving-eval-every too"
                 ),
                 Some(0) => anyhow::bail!(
-                    "paper driving_eval_p2p_episodes (--paper-driving-eval-p2p-episodes) must be \
+                    "paper driving.eval_p2p_episodes (--paper-driving-eval-p2p-episodes) must be \
                      at least 1"
                 ),
                 Some(k) => departures += &format!(" --eval-p2p-episodes {k}"),
+            }
+            match dep.ic_half_widths.as_deref() {
+                None => {}
+                // (Each width is checked against the model's domain by the stage's own check.)
+                Some([]) => anyhow::bail!(
+                    "paper driving.ic_half_widths (--paper-driving-ic-half-widths) is empty"
+                ),
+                Some(w) => departures += &format!(" --ic-half-widths {}", widths(w)),
+            }
+            match dep.horizon {
+                None => {}
+                Some(0) => anyhow::bail!(
+                    "paper driving.horizon (--paper-driving-horizon) must be at least 1"
+                ),
+                Some(h) => departures += &format!(" --horizon {h}"),
             }
             stage(
                 "driving",
@@ -1172,7 +1221,10 @@ mod tests {
                 "{e}"
             );
             let driving = plan(PaperOptions {
-                driving_exploration_decay: Some(d),
+                driving: DrivingDepartures {
+                    exploration_decay: Some(d),
+                    ..Default::default()
+                },
                 ..Default::default()
             });
             let e = format!("{:#}", driving.unwrap_err());
@@ -1182,11 +1234,85 @@ mod tests {
             );
         }
         let fine = plan(PaperOptions {
-            driving_exploration_decay: Some(0.5),
+            driving: DrivingDepartures {
+                exploration_decay: Some(0.5),
+                ..Default::default()
+            },
             ..Default::default()
         })
         .unwrap();
         assert!(fine[0].command.contains(" --exploration-decay 0.5 "));
+    }
+
+    #[test]
+    fn the_wide_domain_departures_are_checked_when_the_plan_is_made() {
+        let out = Path::new("runs/x");
+        let plan = |d: DrivingDepartures| {
+            paper_with(
+                out,
+                Size::Full,
+                &Passthrough::default(),
+                &PaperOptions {
+                    driving: d,
+                    ..Default::default()
+                },
+            )
+        };
+        let widths = |w: Vec<f64>| DrivingDepartures {
+            ic_half_widths: Some(w),
+            ..Default::default()
+        };
+        for (bad, names) in [
+            (widths(vec![]), "--paper-driving-ic-half-widths"),
+            (
+                widths(vec![50.0, f64::NAN]),
+                "--paper-driving-ic-half-widths 50,NaN",
+            ),
+            (widths(vec![-1.0]), "--paper-driving-ic-half-widths -1"),
+            (widths(vec![50.0, 101.0]), "--domain-half-width"),
+            (
+                DrivingDepartures {
+                    horizon: Some(0),
+                    ..Default::default()
+                },
+                "--paper-driving-horizon",
+            ),
+        ] {
+            let e = format!("{:#}", plan(bad).unwrap_err());
+            assert!(e.contains(names), "{e}");
+        }
+        // The training stage takes them; the evaluations keep the validation protocol.
+        let wide = plan(DrivingDepartures {
+            ic_half_widths: Some(vec![50.0, 100.0]),
+            horizon: Some(4000),
+            ..Default::default()
+        })
+        .unwrap();
+        match &wide[0].task {
+            Task::Driving(a) => {
+                assert_eq!(a.initial_half_widths().unwrap(), [50.0, 100.0]);
+                assert_eq!(a.horizon, 4000);
+            }
+            _ => panic!("the paper recipe's first stage trains the driver"),
+        }
+        // Quick plumbing runs keep their short horizon.
+        let quick = paper_with(
+            out,
+            Size::Quick,
+            &Passthrough::default(),
+            &PaperOptions {
+                driving: DrivingDepartures {
+                    horizon: Some(4000),
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        match &quick[0].task {
+            Task::Driving(a) => assert_eq!(a.horizon, 300),
+            _ => panic!("the paper recipe's first stage trains the driver"),
+        }
     }
 
     #[test]
