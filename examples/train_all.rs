@@ -42,7 +42,11 @@
 //! `--paper-driving-eval-every N` keeps its best greedy evaluation instead of its last network
 //! (`--paper-driving-eval-p2p-episodes K`: judged also as P2P's driver at 2h5t);
 //! `--paper-driving-ic-half-widths 50,100` and `--paper-driving-horizon 4000` train it also on
-//! far-away starts, as the shipped recipe's driving stage 2 does.
+//! far-away starts, as the shipped recipe's driving stage 2 does;
+//! `--paper-cooperative-eval-every N --paper-cooperative-eval-episodes E
+//! --paper-cooperative-eval-keep most-cooperative` keeps the 2h5t stage's most cooperative
+//! greedy evaluation that succeeds in every episode instead of its last network, and
+//! `--paper-cooperative-episodes K` trains it for K episodes instead of the Table's 10,000.
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -130,6 +134,22 @@ struct Args {
     /// [default: the paper's 2000].
     #[arg(long)]
     paper_driving_horizon: Option<u64>,
+    /// The paper recipe's 2h5t stage evaluates its greedy network every this many training
+    /// episodes and keeps one of them (--paper-cooperative-eval-keep) instead of its last
+    /// network [default: the last network, the paper's].
+    #[arg(long)]
+    paper_cooperative_eval_every: Option<u64>,
+    /// With --paper-cooperative-eval-every: episodes per evaluation [default: 30].
+    #[arg(long)]
+    paper_cooperative_eval_episodes: Option<u64>,
+    /// With --paper-cooperative-eval-every: which evaluation is kept, fastest (the highest
+    /// success rate, then the lowest mean τ*) or most-cooperative (the highest mean CM among
+    /// those that succeed in every episode) [default: fastest].
+    #[arg(long, value_enum)]
+    paper_cooperative_eval_keep: Option<shepherd_rl::training::keep::EvalKeep>,
+    /// The paper recipe's 2h5t stage's training episodes [default: the Table's 10,000].
+    #[arg(long)]
+    paper_cooperative_episodes: Option<u64>,
     /// The paper recipe under this driving network instead of its own driving stage (copied
     /// into <out>/driving/ with its sidecar; the 1h5t and 2h5t stages and the Table use it),
     /// e.g. crates/shepherd-policy/pretrained/driving.safetensors.
@@ -197,6 +217,10 @@ impl Args {
             || self.paper_driving_eval_p2p_episodes.is_some()
             || self.paper_driving_ic_half_widths.is_some()
             || self.paper_driving_horizon.is_some()
+            || self.paper_cooperative_eval_every.is_some()
+            || self.paper_cooperative_eval_episodes.is_some()
+            || self.paper_cooperative_eval_keep.is_some()
+            || self.paper_cooperative_episodes.is_some()
     }
 }
 
@@ -269,8 +293,8 @@ fn run() -> Result<()> {
                 "shipped" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
-                         --paper-target-copy, --paper-driver and the --paper-driving-* options \
-                         are options of --recipe paper"
+                         --paper-target-copy, --paper-driver and the --paper-driving-* and \
+                         --paper-cooperative-* options are options of --recipe paper"
                     )
                 }
                 "shipped" => recipe::shipped_with(
@@ -300,6 +324,12 @@ fn run() -> Result<()> {
                             eval_p2p_episodes: args.paper_driving_eval_p2p_episodes,
                             ic_half_widths: args.paper_driving_ic_half_widths.clone(),
                             horizon: args.paper_driving_horizon,
+                        },
+                        cooperative: recipe::CooperativeDepartures {
+                            eval_every: args.paper_cooperative_eval_every,
+                            eval_episodes: args.paper_cooperative_eval_episodes,
+                            keep: args.paper_cooperative_eval_keep,
+                            episodes: args.paper_cooperative_episodes,
                         },
                     },
                 )?,

@@ -235,7 +235,13 @@ impl StopSignal {
         StopSignal(Arc::new(AtomicBool::new(false)))
     }
 
-    /// Whether SIGINT was received.
+    /// Raises the flag, as SIGINT does: a program (or a test) stops a trainer that it runs on
+    /// another thread, which then ends as `--max-seconds` ends it.
+    pub fn raise(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether SIGINT was received (or [`StopSignal::raise`] called).
     pub fn raised(&self) -> bool {
         self.0.load(Ordering::SeqCst)
     }

@@ -684,3 +684,124 @@ fn driving_exploration_decay_falls_linearly_per_gradient_step_to_its_floor() {
     assert!(!bad.exists());
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn eval_keep_most_cooperative_keeps_the_most_cooperative_evaluation_and_resumes_to_the_same_bytes()
+{
+    use shepherd_rl::resume::StopSignal;
+    use shepherd_rl::training::{resume_selection, train_selection_until};
+    let tmp = std::env::temp_dir().join(format!("shepherd-rl-keepcm-{}", std::process::id()));
+    std::fs::remove_dir_all(&tmp).ok();
+    let argv = |out: &std::path::Path, min_success: &'static str| {
+        vec![
+            "train_cooperative".to_string(),
+            "--herders".into(),
+            "2".into(),
+            "--name".into(),
+            "cooperative".into(),
+            "--driver".into(),
+            "crates/shepherd-policy/pretrained/driving.safetensors".into(),
+            "--episodes".into(),
+            "10".into(),
+            "--horizon".into(),
+            "300".into(),
+            "--nw".into(),
+            "20".into(),
+            "--learning-starts".into(),
+            "10".into(),
+            "--batch-size".into(),
+            "8".into(),
+            "--eval-every".into(),
+            "2".into(),
+            "--eval-episodes".into(),
+            "6".into(),
+            "--eval-keep".into(),
+            "most-cooperative".into(),
+            "--eval-keep-min-success".into(),
+            min_success.into(),
+            "--checkpoint-every".into(),
+            "1".into(),
+            "--save-every-eval".into(),
+            "--out".into(),
+            out.to_str().unwrap().to_string(),
+        ]
+    };
+    let driver =
+        PlainMlp::from_safetensors_file("crates/shepherd-policy/pretrained/driving.safetensors")
+            .unwrap();
+    let whole = tmp.join("whole");
+    let run = train_selection_until(
+        &SelectionArgs::parse_from(argv(&whole, "0")),
+        driver.clone(),
+        &StopSignal::never(),
+    )
+    .unwrap();
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(whole.join("run.json")).unwrap()).unwrap();
+    // With a minimum of 0 every evaluation is ranked by its CM (ties: lower τ*, then earlier).
+    let evals = json["evaluations"].as_array().unwrap();
+    assert_eq!(evals.len(), 5);
+    let tau = |e: &serde_json::Value| e[2].as_f64().unwrap_or(f64::INFINITY);
+    let mut expected = &evals[0];
+    for e in evals {
+        let (a, b) = (e[3].as_f64().unwrap(), expected[3].as_f64().unwrap());
+        if a > b || (a == b && tau(e) < tau(expected)) {
+            expected = e;
+        }
+    }
+    let kept = json["best_eval_episode"].as_u64().unwrap();
+    assert_eq!(Some(kept), expected[0].as_u64(), "{json}");
+    assert_eq!(json["best_eval_cm"], expected[3], "{json}");
+    assert!(
+        json["selected"]
+            .as_str()
+            .unwrap()
+            .contains("highest mean CM")
+    );
+    let bytes = |p: std::path::PathBuf| std::fs::read(p).unwrap();
+    assert_eq!(
+        bytes(run.files[0].clone()),
+        bytes(whole.join(format!("cooperative-ep{kept}.safetensors")))
+    );
+    // Stopped at some episode after the first evaluations and resumed: the same bytes (the kept
+    // network's CM comes back from the evaluation history).
+    let cut = tmp.join("cut");
+    let stop = StopSignal::never();
+    let watcher = {
+        let (stop, first) = (stop.clone(), cut.join("cooperative-ep4.safetensors"));
+        std::thread::spawn(move || {
+            while !first.exists() {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            stop.raise();
+        })
+    };
+    train_selection_until(&SelectionArgs::parse_from(argv(&cut, "0")), driver, &stop).unwrap();
+    watcher.join().unwrap();
+    let resumed = resume_selection(&cut, None, 1, &StopSignal::never()).unwrap();
+    assert_eq!(bytes(resumed.files[0].clone()), bytes(run.files[0].clone()));
+    assert_eq!(
+        bytes(cut.join("episodes.csv")).len(),
+        bytes(whole.join("episodes.csv")).len()
+    );
+    // A minimum outside [0, 1], and the rule without evaluations, are refused before --out is made.
+    let refused = tmp.join("refused");
+    let mut no_evals = argv(&refused, "1");
+    let at = no_evals.iter().position(|a| a == "--eval-every").unwrap();
+    no_evals[at + 1] = "0".into();
+    for (argv, flag) in [
+        (argv(&refused, "1.5"), "--eval-keep-min-success"),
+        (no_evals, "--eval-every"),
+    ] {
+        let err = train_selection_until(
+            &SelectionArgs::parse_from(argv),
+            PlainMlp::seeded_uniform(&[6, 128, 64, 25], 3).unwrap(),
+            &StopSignal::never(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains(flag), "{err}");
+        assert!(!refused.exists());
+    }
+    std::fs::remove_dir_all(&tmp).ok();
+}

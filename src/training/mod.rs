@@ -20,12 +20,14 @@ use crate::env::{
 use crate::plot::{BLUE, Figure, ORANGE, Series, moving_average};
 use crate::provenance::Provenance;
 use crate::resume::{Checkpoints, Resumed, StopSignal};
+use keep::{EvalKeep, EvalScore};
 
 pub mod average;
 pub mod conventions;
 pub mod driving;
 pub mod es;
 pub mod imitation;
+pub mod keep;
 pub mod recipe;
 pub mod select;
 pub mod table;
@@ -254,6 +256,18 @@ pub struct SelectionArgs {
     /// (n_w = 1) and keep the best one (0 disables; then the last network is the result).
     #[arg(long, default_value_t = 200)]
     pub eval_every: u64,
+    /// Which evaluation's network is kept: fastest (the highest success rate, then the lowest
+    /// mean τ*) or most-cooperative (the highest mean CM among the evaluations that succeed in
+    /// at least --eval-keep-min-success of their episodes, then the lowest τ*; below it, as
+    /// fastest; not in the paper).
+    #[arg(long, value_enum, default_value_t = EvalKeep::Fastest)]
+    #[serde(default)]
+    pub eval_keep: EvalKeep,
+    /// The success rate an evaluation needs for `--eval-keep most-cooperative` to rank it by
+    /// its CM, in [0, 1].
+    #[arg(long, default_value_t = 1.0)]
+    #[serde(default = "default_eval_keep_min_success")]
+    pub eval_keep_min_success: f64,
     /// Keep instead the network at the episode where the mean cumulative reward of the last W
     /// training episodes (fewer at the start) was highest, as the paper authors' agent
     /// template saves its model whenever that average improves (not in the paper, which does
@@ -338,6 +352,10 @@ pub(crate) struct ResumeArgs {
     pub(crate) torch_threads: i32,
 }
 
+fn default_eval_keep_min_success() -> f64 {
+    1.0
+}
+
 /// What a selection trainer's checkpoint holds beside the agent (`state.json`); non-finite
 /// numbers are stored as `null`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -370,6 +388,8 @@ pub struct BestNetwork {
     pub success_rate: f64,
     /// Its mean τ* over successes (∞ if none).
     pub settling_time: f64,
+    /// Its mean CM (`None` with one herder, or when the rule did not look at it).
+    pub cm: Option<f64>,
     /// The weights.
     pub weights: Vec<u8>,
 }
@@ -387,20 +407,47 @@ impl BestNetwork {
         mlp: &PlainMlp,
         save_to: Option<&Path>,
     ) -> anyhow::Result<bool> {
-        let tau = if settling_time.is_nan() {
-            f64::INFINITY
-        } else {
-            settling_time
+        let score = EvalScore {
+            success_rate,
+            settling_time,
+            cm: None,
+        };
+        Self::consider_by(best, episode, score, EvalKeep::Fastest, 1.0, mlp, save_to)
+    }
+
+    /// [`BestNetwork::consider`] under the keep rule `keep` (with its minimum success rate
+    /// `min_success`, see [`EvalKeep::prefers`]); `score.settling_time` NaN = no success.
+    pub fn consider_by(
+        best: &mut Option<BestNetwork>,
+        episode: u64,
+        score: EvalScore,
+        keep: EvalKeep,
+        min_success: f64,
+        mlp: &PlainMlp,
+        save_to: Option<&Path>,
+    ) -> anyhow::Result<bool> {
+        let score = EvalScore {
+            settling_time: if score.settling_time.is_nan() {
+                f64::INFINITY
+            } else {
+                score.settling_time
+            },
+            ..score
         };
         let better = best.as_ref().is_none_or(|b| {
-            success_rate > b.success_rate
-                || (success_rate == b.success_rate && tau < b.settling_time)
+            let kept = EvalScore {
+                success_rate: b.success_rate,
+                settling_time: b.settling_time,
+                cm: b.cm,
+            };
+            keep.prefers(&score, &kept, min_success)
         });
         if better {
             *best = Some(BestNetwork {
                 episode,
-                success_rate,
-                settling_time: tau,
+                success_rate: score.success_rate,
+                settling_time: score.settling_time,
+                cm: score.cm,
                 weights: safetensors_bytes(mlp)?,
             });
             if let (Some(path), Some(b)) = (save_to, best.as_ref()) {
@@ -440,6 +487,7 @@ impl BestNetwork {
             episode,
             success_rate,
             settling_time: tau.unwrap_or(f64::INFINITY),
+            cm: None,
             weights,
         }))
     }
@@ -491,6 +539,9 @@ pub struct Selection {
     pub best_eval_success: Option<f64>,
     /// Its mean τ* over successes.
     pub best_eval_settling_time: Option<f64>,
+    /// Its mean CM, when the keep rule looked at it (`--eval-keep most-cooperative`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub best_eval_cm: Option<f64>,
 }
 
 impl Selection {
@@ -505,6 +556,7 @@ impl Selection {
             best_eval_episode: best.as_ref().map(|b| b.episode),
             best_eval_success: best.as_ref().map(|b| b.success_rate),
             best_eval_settling_time: best.as_ref().map(|b| b.settling_time),
+            best_eval_cm: best.as_ref().and_then(|b| b.cm),
         }
     }
 }
@@ -573,6 +625,7 @@ impl TrainingAverage {
                 best_eval_episode: best.as_ref().map(|b| b.episode),
                 best_eval_success: None,
                 best_eval_settling_time: None,
+                best_eval_cm: None,
             },
             None => Selection::of(best, evaluated()),
         }
@@ -880,6 +933,10 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         anyhow::bail!("--eval-switch-margin and --sticky are two different rules; give one");
     }
     let training_average = TrainingAverage::new(args.keep_best_training_average, args.eval_every)?;
+    let keep_min_success = EvalKeep::check_min_success(args.eval_keep_min_success)?;
+    if args.eval_keep != EvalKeep::Fastest && args.eval_every == 0 {
+        anyhow::bail!("--eval-keep chooses among the evaluations: give --eval-every too");
+    }
     // Which per-herder reward feeds the learner: None = the global one.
     let per_herder_reward = match args.reward.as_str() {
         "global" => None,
@@ -935,6 +992,17 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 );
             }
             best = BestNetwork::restore(r.state.best, &r)?;
+            if args.eval_keep == EvalKeep::MostCooperative {
+                // The kept network's CM is its evaluation's, in the history.
+                if let Some(b) = best.as_mut() {
+                    b.cm = r
+                        .state
+                        .evals
+                        .iter()
+                        .find(|e| e.0 == b.episode)
+                        .and_then(|e| e.3);
+                }
+            }
             csv = crate::resume::truncate_rows(&csv_path, r.state.episodes_done)?;
             agent = r.agent;
             state = r.state;
@@ -1174,11 +1242,16 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                     &safetensors_bytes(&mlp)?,
                 )?;
             }
-            let better = BestNetwork::consider(
+            let better = BestNetwork::consider_by(
                 &mut best,
                 ep + 1,
-                s.success_rate,
-                s.settling_time_mean,
+                EvalScore {
+                    success_rate: s.success_rate,
+                    settling_time: s.settling_time_mean,
+                    cm: s.cm.filter(|_| args.eval_keep == EvalKeep::MostCooperative),
+                },
+                args.eval_keep,
+                keep_min_success,
                 &mlp,
                 Some(
                     &args
@@ -1285,8 +1358,15 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         weights: format!("{}.safetensors", args.name),
         selection: TrainingAverage::selection(training_average, &best, || {
             format!(
-                "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training episodes)",
-                args.eval_episodes, args.eval_seed, args.eval_every
+                "best greedy evaluation (n_w = 1, {} episodes, seed {}, every {} training episodes{})",
+                args.eval_episodes,
+                args.eval_seed,
+                args.eval_every,
+                match args.eval_keep {
+                    // (The sidecars of the shipped recipe's stages read as before.)
+                    EvalKeep::Fastest => String::new(),
+                    k => format!("; {}", k.describe(keep_min_success)),
+                }
             )
         }),
         best_training_average: TrainingAverage::kept(training_average, &best),

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::average::{AverageArgs, average_networks};
 use super::driving::{DrivingArgs, resume_driving, train_driving};
+use super::keep::EvalKeep;
 use super::select::{SelectDriverArgs, select_driver};
 use super::table::{TableRowArgs, table_row};
 use super::{SelectionArgs, load_driver, resume_selection, train_selection_until};
@@ -520,6 +521,8 @@ pub struct PaperOptions {
     pub target_copy: TargetCopy,
     /// Departures from the paper in its driving stage (none by default: the stage as written).
     pub driving: DrivingDepartures,
+    /// Departures from the paper in its 2h5t cooperative stage (none by default).
+    pub cooperative: CooperativeDepartures,
     /// A driving network to use instead of training one: the driving stage then copies it
     /// into `<out>/driving/` (a one-network [`average_networks`],
     /// which keeps its sidecar) and the 1h5t and 2h5t stages and the Table use it, e.g. the
@@ -561,6 +564,90 @@ pub struct DrivingDepartures {
     /// The training episodes' horizon N_h instead of the paper's 2000 (e.g. 4000, so that the
     /// episodes that start far away can finish; the evaluations keep the validation protocol's).
     pub horizon: Option<u64>,
+}
+
+/// Departures from the paper in the paper recipe's 2h5t cooperative stage, each `None` by
+/// default (the paper's choice: the run's last network after the Table's 10,000 episodes), each
+/// a `train_all --paper-cooperative-*` option. Session 31 measured them (docs/REPRODUCTION.md §3).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CooperativeDepartures {
+    /// Evaluate the greedy network every this many training episodes (the validation protocol,
+    /// n_w = 1) and keep one of the evaluated networks by [`CooperativeDepartures::keep`]
+    /// instead of the last one (the evaluations use their own random streams, so the training
+    /// run is the same).
+    pub eval_every: Option<u64>,
+    /// With `eval_every`: episodes per evaluation instead of the trainer's 30.
+    pub eval_episodes: Option<u64>,
+    /// With `eval_every`: which evaluation is kept instead of the trainer's rule
+    /// ([`EvalKeep::Fastest`]); [`EvalKeep::MostCooperative`] keeps the highest CM among those
+    /// that succeed in every episode, for the CM goal.
+    pub keep: Option<EvalKeep>,
+    /// Training episodes instead of the Table's 10,000 (a longer budget for a run whose
+    /// cooperation emerges late; a `--quick` run keeps its 4).
+    pub episodes: Option<u64>,
+}
+
+impl CooperativeDepartures {
+    /// The departures given, as train_all's options (to name them in errors).
+    fn given(&self) -> Vec<String> {
+        [
+            self.eval_every
+                .map(|e| format!("--paper-cooperative-eval-every {e}")),
+            self.eval_episodes
+                .map(|e| format!("--paper-cooperative-eval-episodes {e}")),
+            self.keep.map(|k| {
+                format!(
+                    "--paper-cooperative-eval-keep {}",
+                    clap::ValueEnum::to_possible_value(&k)
+                        .map_or_else(String::new, |v| v.get_name().to_string())
+                )
+            }),
+            self.episodes
+                .map(|e| format!("--paper-cooperative-episodes {e}")),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    }
+
+    /// The trainer flags that replace the stage's `--eval-every 0 --episodes {episodes}`.
+    fn flags(&self, episodes: u64, quick: bool) -> anyhow::Result<String> {
+        let mut f = match self.eval_every {
+            None => {
+                if self.eval_episodes.is_some() || self.keep.is_some() {
+                    anyhow::bail!(
+                        "paper cooperative.eval_episodes and .keep                          (--paper-cooperative-eval-episodes, --paper-cooperative-eval-keep) choose                          among the 2h5t stage's evaluations: give --paper-cooperative-eval-every too"
+                    );
+                }
+                "--eval-every 0".to_string()
+            }
+            Some(0) => anyhow::bail!(
+                "paper cooperative.eval_every (--paper-cooperative-eval-every) must be at least 1                  (leave it out for the run's last network, the paper's)"
+            ),
+            Some(e) => format!("--eval-every {e}"),
+        };
+        match self.eval_episodes {
+            None => {}
+            Some(0) => anyhow::bail!(
+                "paper cooperative.eval_episodes (--paper-cooperative-eval-episodes) must be at                  least 1"
+            ),
+            Some(e) => f += &format!(" --eval-episodes {e}"),
+        }
+        if let Some(k) = self.keep {
+            let v = clap::ValueEnum::to_possible_value(&k)
+                .ok_or_else(|| anyhow::anyhow!("no name for {k:?}"))?;
+            f += &format!(" --eval-keep {}", v.get_name());
+        }
+        let episodes = match self.episodes {
+            Some(0) => anyhow::bail!(
+                "paper cooperative.episodes (--paper-cooperative-episodes) must be at least 1"
+            ),
+            Some(e) if !quick => e,
+            _ => episodes,
+        };
+        Ok(format!("{f} --episodes {episodes}"))
+    }
 }
 
 /// A paper option's ε fall per gradient step, checked: a finite number in (0, 1) (ε starts
@@ -648,6 +735,21 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 /// // Nothing to change when a driver is given instead of trained.
 /// let both = PaperOptions { driving: DrivingDepartures { buffer_size: Some(100_000), ..Default::default() }, ..shipped };
 /// assert!(recipe::paper_with(out, Size::Full, &Passthrough::default(), &both).is_err());
+/// // In the 2h5t stage: the most cooperative of its evaluations, and a longer budget.
+/// use shepherd_rl::training::{keep::EvalKeep, recipe::CooperativeDepartures};
+/// let coop = |c: CooperativeDepartures| PaperOptions { cooperative: c, ..Default::default() };
+/// let kept = coop(CooperativeDepartures {
+///     eval_every: Some(250),
+///     eval_episodes: Some(100),
+///     keep: Some(EvalKeep::MostCooperative),
+///     episodes: Some(20_000),
+/// });
+/// let kept = recipe::paper_with(out, Size::Full, &Passthrough::default(), &kept)?;
+/// assert!(kept[2].command.contains(" --eval-every 250 --eval-episodes 100 --eval-keep most-cooperative --episodes 20000 "));
+/// assert_eq!(kept[1].command, decision[1].command);
+/// let alone = coop(CooperativeDepartures { keep: Some(EvalKeep::MostCooperative), ..Default::default() });
+/// let e = recipe::paper_with(out, Size::Full, &Passthrough::default(), &alone).unwrap_err();
+/// assert!(format!("{e:#}").contains("--paper-cooperative-eval-every"));
 /// # Ok::<(), anyhow::Error>(())
 /// ```
 pub fn paper_with(
@@ -697,7 +799,7 @@ pub fn paper_with(
             exploration_decay("exploration_decay (--paper-exploration-decay)", d)?
         ),
     };
-    let selection = |herders: u64, episodes: u64| {
+    let selection = |herders: u64, tail: String| {
         // One herder decides alone: then a decision is one transition and the flag's default
         // (1) is left out of the command.
         let train_freq = match options.gradient_step_per {
@@ -707,11 +809,15 @@ pub fn paper_with(
         format!(
             "--seed 0 --herders {herders} --driver {} {authors} {copy_selection} \
              --exploration-schedule linear \
-             --exploration-clock gradient-steps{decay}{train_freq} --eval-every 0 \
-             --episodes {episodes}",
+             --exploration-clock gradient-steps{decay}{train_freq} {tail}",
             p("driving", "driving.safetensors"),
         )
     };
+    let cooperative_departures = options.cooperative.given();
+    let cooperative_tail = options
+        .cooperative
+        .flags(n(10_000, 4), quick)
+        .with_context(|| "the paper recipe's cooperative stage")?;
     // The driving stage's departures given, as train_all's options: one list names them in the
     // stage's error context and decides whether `--paper-driver` leaves them nothing to change.
     let dep = &options.driving;
@@ -833,16 +939,30 @@ pub fn paper_with(
             "selection",
             &["driving"],
             "train_selection",
-            selection_trainer(selection(1, n(20_000, 4)), shrink_selection),
+            selection_trainer(
+                selection(1, format!("--eval-every 0 --episodes {}", n(20_000, 4))),
+                shrink_selection,
+            ),
             out,
         )?,
         stage(
             "cooperative",
             &["driving"],
             "train_cooperative",
-            selection_trainer(selection(2, n(10_000, 4)), shrink_selection),
+            selection_trainer(selection(2, cooperative_tail), shrink_selection),
             out,
-        )?,
+        )
+        .with_context(|| {
+            // A value refused by the stage's own check is traced to the option that set it.
+            if cooperative_departures.is_empty() {
+                "the paper recipe's cooperative stage".to_string()
+            } else {
+                format!(
+                    "the paper recipe's cooperative stage with {}",
+                    cooperative_departures.join(" ")
+                )
+            }
+        })?,
     ])
 }
 
@@ -1312,6 +1432,92 @@ mod tests {
         match &quick[0].task {
             Task::Driving(a) => assert_eq!(a.horizon, 300),
             _ => panic!("the paper recipe's first stage trains the driver"),
+        }
+    }
+
+    #[test]
+    fn the_cooperative_departures_reach_the_2h5t_stage_and_are_checked_when_the_plan_is_made() {
+        let out = Path::new("runs/x");
+        let plan = |size: Size, c: CooperativeDepartures, driver: Option<PathBuf>| {
+            paper_with(
+                out,
+                size,
+                &Passthrough::default(),
+                &PaperOptions {
+                    cooperative: c,
+                    driver,
+                    ..Default::default()
+                },
+            )
+        };
+        let kept = CooperativeDepartures {
+            eval_every: Some(250),
+            eval_episodes: Some(100),
+            keep: Some(EvalKeep::MostCooperative),
+            episodes: Some(20_000),
+        };
+        let shipped = Some(PathBuf::from(
+            "crates/shepherd-policy/pretrained/driving.safetensors",
+        ));
+        // Also under a given driver (the departures are the 2h5t stage's, not the driver's).
+        for driver in [None, shipped] {
+            let stages = plan(Size::Full, kept.clone(), driver).unwrap();
+            match &stages[2].task {
+                Task::Selection(a) => {
+                    assert_eq!(
+                        (a.eval_every, a.eval_episodes, a.eval_keep, a.episodes),
+                        (250, 100, EvalKeep::MostCooperative, 20_000)
+                    );
+                    assert_eq!(a.eval_keep_min_success, 1.0);
+                }
+                _ => panic!("the paper recipe's third stage trains the 2h5t network"),
+            }
+            // The 1h5t stage is the paper's.
+            match &stages[1].task {
+                Task::Selection(a) => assert_eq!((a.eval_every, a.episodes), (0, 20_000)),
+                _ => panic!("the paper recipe's second stage trains the 1h5t network"),
+            }
+        }
+        // A quick plumbing run keeps its 4 episodes.
+        let quick = plan(Size::Quick, kept, None).unwrap();
+        assert!(
+            quick[2].command.contains(" --episodes 4 "),
+            "{}",
+            quick[2].command
+        );
+        for (bad, names) in [
+            (
+                CooperativeDepartures {
+                    eval_every: Some(0),
+                    ..Default::default()
+                },
+                "--paper-cooperative-eval-every",
+            ),
+            (
+                CooperativeDepartures {
+                    eval_episodes: Some(100),
+                    ..Default::default()
+                },
+                "--paper-cooperative-eval-every too",
+            ),
+            (
+                CooperativeDepartures {
+                    eval_every: Some(250),
+                    eval_episodes: Some(0),
+                    ..Default::default()
+                },
+                "--paper-cooperative-eval-episodes",
+            ),
+            (
+                CooperativeDepartures {
+                    episodes: Some(0),
+                    ..Default::default()
+                },
+                "--paper-cooperative-episodes",
+            ),
+        ] {
+            let e = format!("{:#}", plan(Size::Full, bad, None).unwrap_err());
+            assert!(e.contains(names), "{e}");
         }
     }
 
