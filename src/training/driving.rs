@@ -369,6 +369,50 @@ impl DrivingArgs {
         Ok(half_widths)
     }
 
+    /// The training environment's configuration these flags give (horizon, settling window,
+    /// model, reward weights; the initial laws on the model's domain, which training replaces
+    /// by [`DrivingArgs::initial_half_widths`]'s squares), checked ([`DrivingConfig::validate`]):
+    /// the trainer builds its environment from it, and `train_all` calls it for every driving
+    /// stage before the first stage starts.
+    ///
+    /// ```
+    /// use clap::Parser;
+    /// use shepherd_rl::training::driving::DrivingArgs;
+    /// let paper = DrivingArgs::parse_from(["train_driving"]);
+    /// assert_eq!(paper.env_config()?.horizon, 2000);
+    /// let none = DrivingArgs::parse_from(["train_driving", "--settle-steps", "0"]);
+    /// assert!(none.env_config().unwrap_err().to_string().contains("settle_steps"));
+    /// # Ok::<(), anyhow::Error>(())
+    /// ```
+    pub fn env_config(&self) -> Result<DrivingConfig> {
+        let model = self.model.apply(DrivingConfig::default().model)?;
+        let env_cfg = DrivingConfig {
+            horizon: self.horizon,
+            settle_steps: self.settle_steps,
+            model,
+            // The default laws, on this model's domain (training draws its own from
+            // `initial_half_widths`).
+            herder_ic: InitialCondition::Square {
+                half_width: model.l,
+            },
+            target_ic: InitialCondition::Square {
+                half_width: model.l,
+            },
+            reward: {
+                let d = DrivingReward::default();
+                DrivingReward {
+                    herder_target_distance: self
+                        .herder_target_weight
+                        .unwrap_or(d.herder_target_distance),
+                    target_goal_distance: self.target_goal_weight.unwrap_or(d.target_goal_distance),
+                    ..d
+                }
+            },
+        };
+        env_cfg.validate()?;
+        Ok(env_cfg)
+    }
+
     /// The agent's configuration these flags give, checked ([`DqnConfig::validate`]): the
     /// trainer builds its agent from it, and `train_all` calls it for every driving stage
     /// before the first stage starts.
@@ -432,29 +476,7 @@ fn run_driving(
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
 
-    let model = args.model.apply(DrivingConfig::default().model)?;
-    let env_cfg = DrivingConfig {
-        horizon: args.horizon,
-        settle_steps: args.settle_steps,
-        model,
-        // The default laws, on this model's domain (training draws its own, below).
-        herder_ic: InitialCondition::Square {
-            half_width: model.l,
-        },
-        target_ic: InitialCondition::Square {
-            half_width: model.l,
-        },
-        reward: {
-            let d = DrivingReward::default();
-            DrivingReward {
-                herder_target_distance: args
-                    .herder_target_weight
-                    .unwrap_or(d.herder_target_distance),
-                target_goal_distance: args.target_goal_weight.unwrap_or(d.target_goal_distance),
-                ..d
-            }
-        },
-    };
+    let env_cfg = args.env_config()?;
     // The greedy evaluations' scenarios, with the same model.
     let with_model = |mut c: crate::env::EnvConfig| {
         c.model = env_cfg.model;

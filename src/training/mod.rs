@@ -786,30 +786,51 @@ fn run_selection(
 ) -> anyhow::Result<SelectionRun> {
     let provenance = Provenance::capture();
     tch::set_num_threads(args.torch_threads);
-    let base = if args.unbounded {
-        Scenario::Large10h100t.config()
-    } else {
-        Scenario::Cooperative2h5t.config()
-    };
-    let cfg = EnvConfig {
-        herders: args.herders,
-        targets: args.targets,
-        m_hat: args.sensed_targets.unwrap_or(args.targets),
-        n_hat: args.sensed_herders.unwrap_or(args.herders),
-        sensing: crate::env::Sensing::parse(&args.sensing)?,
-        target_order: crate::env::TargetOrder::parse(&args.target_order)?,
-        horizon: args.horizon,
-        settle_steps: args.settle_steps,
-        selection_window: args.nw,
-        k5: args.k5,
-        model: args.model.apply(base.model)?,
-        ..base
-    };
+    let cfg = args.env_config()?;
     let driver = MlpDriver::new(driver_mlp, cfg.model.v_max_h)?;
     train_with_driver(args, cfg, driver, provenance, resumed, stop)
 }
 
 impl SelectionArgs {
+    /// The training environment's configuration these flags give (the 2h5t scenario's, or
+    /// 10h100t's with `--unbounded`, with the flags' sizes, horizon, window and model), checked
+    /// ([`EnvConfig::validate`]): the trainer builds its environments from it, and `train_all`
+    /// calls it for every selection stage before the first stage starts.
+    ///
+    /// ```
+    /// use clap::Parser;
+    /// use shepherd_rl::training::SelectionArgs;
+    /// let ok = SelectionArgs::parse_from(["train_selection", "--herders", "2"]);
+    /// assert_eq!((ok.env_config()?.herders, ok.env_config()?.targets), (2, 5));
+    /// let none = SelectionArgs::parse_from(["train_selection", "--nw", "0"]);
+    /// assert!(none.env_config().is_err());
+    /// # Ok::<(), anyhow::Error>(())
+    /// ```
+    pub fn env_config(&self) -> anyhow::Result<EnvConfig> {
+        let args = self;
+        let base = if args.unbounded {
+            Scenario::Large10h100t.config()
+        } else {
+            Scenario::Cooperative2h5t.config()
+        };
+        let cfg = EnvConfig {
+            herders: args.herders,
+            targets: args.targets,
+            m_hat: args.sensed_targets.unwrap_or(args.targets),
+            n_hat: args.sensed_herders.unwrap_or(args.herders),
+            sensing: crate::env::Sensing::parse(&args.sensing)?,
+            target_order: crate::env::TargetOrder::parse(&args.target_order)?,
+            horizon: args.horizon,
+            settle_steps: args.settle_steps,
+            selection_window: args.nw,
+            k5: args.k5,
+            model: args.model.apply(base.model)?,
+            ..base
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// The agent's configuration these flags give, checked ([`DqnConfig::validate`]): the
     /// trainer builds its agent from it, and `train_all` calls it for every selection stage
     /// before the first stage starts, so a bad flag passed on to a late stage (e.g. an ε ramp

@@ -81,6 +81,7 @@ fn stage(
             // Checked now, so that a flag no agent can take fails before any stage runs.
             args.dqn_config()
                 .and(args.initial_half_widths())
+                .and(args.env_config())
                 .with_context(|| format!("stage {name} ({program})"))?;
             Task::Driving(Box::new(args))
         }
@@ -94,6 +95,7 @@ fn stage(
             argv.extend(["--out".into(), dir.display().to_string()]);
             let args = SelectionArgs::try_parse_from(&argv)?;
             args.dqn_config()
+                .and(args.env_config())
                 .with_context(|| format!("stage {name} ({program})"))?;
             Task::Selection(Box::new(args))
         }
@@ -1322,6 +1324,42 @@ mod tests {
         let e = format!("{e:#}");
         assert!(
             e.contains("stage selection (train_selection)") && e.contains("exploration"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_environment_no_trainer_can_build_is_refused_when_the_recipe_is_planned() {
+        let out = Path::new("runs/x");
+        let pass = |flags: &[&str]| Passthrough {
+            all: flags.iter().map(|f| f.to_string()).collect(),
+            ..Default::default()
+        };
+        // Passed on to every trainer: refused at the first stage that takes it, named.
+        let e = format!(
+            "{:#}",
+            shipped(out, Size::Full, &pass(&["--settle-steps", "0"])).unwrap_err()
+        );
+        assert!(
+            e.contains("stage driving-1 (train_driving)") && e.contains("settle_steps"),
+            "{e}"
+        );
+        let e = format!(
+            "{:#}",
+            paper(out, Size::Full, &pass(&["--settle-steps", "0"])).unwrap_err()
+        );
+        assert!(
+            e.contains("stage driving (train_driving)") && e.contains("settle_steps"),
+            "{e}"
+        );
+        // Passed on to the selection stages only (the driving stages have one target).
+        let none = Passthrough {
+            selection: vec!["--targets".into(), "0".into()],
+            ..Default::default()
+        };
+        let e = format!("{:#}", shipped(out, Size::Full, &none).unwrap_err());
+        assert!(
+            e.contains("(train_selection)") && e.contains("targets"),
             "{e}"
         );
     }

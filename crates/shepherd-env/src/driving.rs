@@ -86,20 +86,38 @@ pub struct DrivingEnv {
     needs_reset: bool,
 }
 
-impl DrivingEnv {
-    /// Validates `cfg` and builds the environment.
-    pub fn new(cfg: DrivingConfig) -> Result<Self, EnvError> {
-        cfg.reward.validate()?;
-        cfg.herder_ic.validate()?;
-        cfg.target_ic.validate()?;
-        crate::error::ic_inside_domain("herder_ic", &cfg.herder_ic, &cfg.model)?;
-        crate::error::ic_inside_domain("target_ic", &cfg.target_ic, &cfg.model)?;
-        if cfg.horizon == 0 {
+impl DrivingConfig {
+    /// Checks every field (the model, the reward weights, the initial laws and that they lie
+    /// in the domain, a horizon and settling window of at least one step), naming the first
+    /// bad one; [`DrivingEnv::new`] calls it.
+    ///
+    /// ```
+    /// use shepherd_env::DrivingConfig;
+    /// assert!(DrivingConfig::default().validate().is_ok());
+    /// let e = DrivingConfig { horizon: 0, ..Default::default() }.validate().unwrap_err();
+    /// assert!(e.to_string().contains("horizon"));
+    /// ```
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.model.validate()?;
+        self.reward.validate()?;
+        self.herder_ic.validate()?;
+        self.target_ic.validate()?;
+        crate::error::ic_inside_domain("herder_ic", &self.herder_ic, &self.model)?;
+        crate::error::ic_inside_domain("target_ic", &self.target_ic, &self.model)?;
+        if self.horizon == 0 {
             return Err(crate::error::config("horizon", "must be > 0"));
         }
-        if cfg.settle_steps == 0 {
+        if self.settle_steps == 0 {
             return Err(crate::error::config("settle_steps", "must be > 0"));
         }
+        Ok(())
+    }
+}
+
+impl DrivingEnv {
+    /// Validates `cfg` ([`DrivingConfig::validate`]) and builds the environment.
+    pub fn new(cfg: DrivingConfig) -> Result<Self, EnvError> {
+        cfg.validate()?;
         Ok(DrivingEnv {
             sim: Simulator::new(cfg.model)?,
             // Until the first reset both agents sit at the goal at rest (observation defined).
