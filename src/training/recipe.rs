@@ -619,20 +619,20 @@ impl CooperativeDepartures {
             None => {
                 if self.eval_episodes.is_some() || self.keep.is_some() {
                     anyhow::bail!(
-                        "paper cooperative.eval_episodes and .keep                          (--paper-cooperative-eval-episodes, --paper-cooperative-eval-keep) choose                          among the 2h5t stage's evaluations: give --paper-cooperative-eval-every too"
+                        "paper cooperative.eval_episodes and .keep (--paper-cooperative-eval-episodes, --paper-cooperative-eval-keep) choose among the 2h5t stage's evaluations: give --paper-cooperative-eval-every too"
                     );
                 }
                 "--eval-every 0".to_string()
             }
             Some(0) => anyhow::bail!(
-                "paper cooperative.eval_every (--paper-cooperative-eval-every) must be at least 1                  (leave it out for the run's last network, the paper's)"
+                "paper cooperative.eval_every (--paper-cooperative-eval-every) must be at least 1 (leave it out for the run's last network, the paper's)"
             ),
             Some(e) => format!("--eval-every {e}"),
         };
         match self.eval_episodes {
             None => {}
             Some(0) => anyhow::bail!(
-                "paper cooperative.eval_episodes (--paper-cooperative-eval-episodes) must be at                  least 1"
+                "paper cooperative.eval_episodes (--paper-cooperative-eval-episodes) must be at least 1"
             ),
             Some(e) => f += &format!(" --eval-episodes {e}"),
         }
