@@ -55,11 +55,13 @@ impl EnvConfig {
     /// assert!(huge.validate().unwrap_err().to_string().contains("targets"));
     /// ```
     pub fn validate(&self) -> Result<(), EnvError> {
-        self.model.validate()?;
-        self.herder_ic.validate()?;
-        self.target_ic.validate()?;
-        crate::error::ic_inside_domain("herder_ic", &self.herder_ic, &self.model)?;
-        crate::error::ic_inside_domain("target_ic", &self.target_ic, &self.model)?;
+        crate::error::check_episode_setup(
+            &self.model,
+            &self.herder_ic,
+            &self.target_ic,
+            self.horizon,
+            self.settle_steps,
+        )?;
         if self.herders == 0 {
             return Err(config("herders", "need at least one herder"));
         }
@@ -95,12 +97,6 @@ impl EnvConfig {
                     self.herders, self.n_hat
                 ),
             ));
-        }
-        if self.horizon == 0 {
-            return Err(config("horizon", "must be > 0"));
-        }
-        if self.settle_steps == 0 {
-            return Err(config("settle_steps", "must be > 0"));
         }
         if self.selection_window == 0 {
             return Err(config("selection_window", "must be > 0"));

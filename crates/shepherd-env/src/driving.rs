@@ -98,19 +98,14 @@ impl DrivingConfig {
     /// assert!(e.to_string().contains("horizon"));
     /// ```
     pub fn validate(&self) -> Result<(), EnvError> {
-        self.model.validate()?;
         self.reward.validate()?;
-        self.herder_ic.validate()?;
-        self.target_ic.validate()?;
-        crate::error::ic_inside_domain("herder_ic", &self.herder_ic, &self.model)?;
-        crate::error::ic_inside_domain("target_ic", &self.target_ic, &self.model)?;
-        if self.horizon == 0 {
-            return Err(crate::error::config("horizon", "must be > 0"));
-        }
-        if self.settle_steps == 0 {
-            return Err(crate::error::config("settle_steps", "must be > 0"));
-        }
-        Ok(())
+        crate::error::check_episode_setup(
+            &self.model,
+            &self.herder_ic,
+            &self.target_ic,
+            self.horizon,
+            self.settle_steps,
+        )
     }
 }
 

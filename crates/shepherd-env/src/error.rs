@@ -50,6 +50,29 @@ pub(crate) fn config(field: &'static str, reason: impl Into<String>) -> EnvError
     }
 }
 
+/// The checks both environments' configurations share: the model, both initial laws (valid,
+/// inside the domain), a horizon and a settling window of at least one step.
+pub(crate) fn check_episode_setup(
+    model: &shepherd_sim::ModelParams,
+    herder_ic: &shepherd_sim::InitialCondition,
+    target_ic: &shepherd_sim::InitialCondition,
+    horizon: u64,
+    settle_steps: u64,
+) -> Result<(), EnvError> {
+    model.validate()?;
+    herder_ic.validate()?;
+    target_ic.validate()?;
+    ic_inside_domain("herder_ic", herder_ic, model)?;
+    ic_inside_domain("target_ic", target_ic, model)?;
+    if horizon == 0 {
+        return Err(config("horizon", "must be > 0"));
+    }
+    if settle_steps == 0 {
+        return Err(config("settle_steps", "must be > 0"));
+    }
+    Ok(())
+}
+
 /// Refuses an initial-condition law that can draw positions outside a clamped domain
 /// `[−l, l]²` (they would be clamped in silence at the first step).
 pub(crate) fn ic_inside_domain(
