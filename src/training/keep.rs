@@ -75,6 +75,18 @@ impl EvalKeep {
         }
     }
 
+    /// The rule's name as `--eval-keep` takes it (`fastest`, `most-cooperative`).
+    ///
+    /// ```
+    /// use shepherd_rl::training::keep::EvalKeep;
+    /// assert_eq!(EvalKeep::MostCooperative.name(), "most-cooperative");
+    /// ```
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self)
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
+    }
+
     /// How the kept network was chosen, for a run's sidecar.
     pub fn describe(self, min_success: f64) -> String {
         match self {

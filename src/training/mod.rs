@@ -807,24 +807,23 @@ impl SelectionArgs {
     /// # Ok::<(), anyhow::Error>(())
     /// ```
     pub fn env_config(&self) -> anyhow::Result<EnvConfig> {
-        let args = self;
-        let base = if args.unbounded {
+        let base = if self.unbounded {
             Scenario::Large10h100t.config()
         } else {
             Scenario::Cooperative2h5t.config()
         };
         let cfg = EnvConfig {
-            herders: args.herders,
-            targets: args.targets,
-            m_hat: args.sensed_targets.unwrap_or(args.targets),
-            n_hat: args.sensed_herders.unwrap_or(args.herders),
-            sensing: crate::env::Sensing::parse(&args.sensing)?,
-            target_order: crate::env::TargetOrder::parse(&args.target_order)?,
-            horizon: args.horizon,
-            settle_steps: args.settle_steps,
-            selection_window: args.nw,
-            k5: args.k5,
-            model: args.model.apply(base.model)?,
+            herders: self.herders,
+            targets: self.targets,
+            m_hat: self.sensed_targets.unwrap_or(self.targets),
+            n_hat: self.sensed_herders.unwrap_or(self.herders),
+            sensing: crate::env::Sensing::parse(&self.sensing)?,
+            target_order: crate::env::TargetOrder::parse(&self.target_order)?,
+            horizon: self.horizon,
+            settle_steps: self.settle_steps,
+            selection_window: self.nw,
+            k5: self.k5,
+            model: self.model.apply(base.model)?,
             ..base
         };
         cfg.validate()?;

@@ -598,13 +598,8 @@ impl CooperativeDepartures {
                 .map(|e| format!("--paper-cooperative-eval-every {e}")),
             self.eval_episodes
                 .map(|e| format!("--paper-cooperative-eval-episodes {e}")),
-            self.keep.map(|k| {
-                format!(
-                    "--paper-cooperative-eval-keep {}",
-                    clap::ValueEnum::to_possible_value(&k)
-                        .map_or_else(String::new, |v| v.get_name().to_string())
-                )
-            }),
+            self.keep
+                .map(|k| format!("--paper-cooperative-eval-keep {}", k.name())),
             self.episodes
                 .map(|e| format!("--paper-cooperative-episodes {e}")),
         ]
@@ -637,9 +632,7 @@ impl CooperativeDepartures {
             Some(e) => f += &format!(" --eval-episodes {e}"),
         }
         if let Some(k) = self.keep {
-            let v = clap::ValueEnum::to_possible_value(&k)
-                .ok_or_else(|| anyhow::anyhow!("no name for {k:?}"))?;
-            f += &format!(" --eval-keep {}", v.get_name());
+            f += &format!(" --eval-keep {}", k.name());
         }
         let episodes = match self.episodes {
             Some(0) => anyhow::bail!(
@@ -649,6 +642,16 @@ impl CooperativeDepartures {
             _ => episodes,
         };
         Ok(format!("{f} --episodes {episodes}"))
+    }
+}
+
+/// The error context of a paper-recipe stage planned with `given` departures (train_all's
+/// options): a value refused by the stage's own check is traced to the option that set it.
+fn departures_context(stage: &str, given: &[String]) -> String {
+    if given.is_empty() {
+        format!("the paper recipe's {stage} stage")
+    } else {
+        format!("the paper recipe's {stage} stage with {}", given.join(" "))
     }
 }
 
@@ -904,17 +907,7 @@ pub fn paper_with(
                 ),
                 out,
             )
-            .with_context(|| {
-                // A value refused by the stage's own check is traced to the option that set it.
-                if driving_departures.is_empty() {
-                    "the paper recipe's driving stage".to_string()
-                } else {
-                    format!(
-                        "the paper recipe's driving stage with {}",
-                        driving_departures.join(" ")
-                    )
-                }
-            })?
+            .with_context(|| departures_context("driving", &driving_departures))?
         }
         Some(_) if !driving_departures.is_empty() => anyhow::bail!(
             "paper driver (--paper-driver) replaces the driving stage, so \
@@ -954,17 +947,7 @@ pub fn paper_with(
             selection_trainer(selection(2, cooperative_tail), shrink_selection),
             out,
         )
-        .with_context(|| {
-            // A value refused by the stage's own check is traced to the option that set it.
-            if cooperative_departures.is_empty() {
-                "the paper recipe's cooperative stage".to_string()
-            } else {
-                format!(
-                    "the paper recipe's cooperative stage with {}",
-                    cooperative_departures.join(" ")
-                )
-            }
-        })?,
+        .with_context(|| departures_context("cooperative", &cooperative_departures))?,
     ])
 }
 
