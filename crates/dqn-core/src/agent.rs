@@ -4,6 +4,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Reduction, Tensor};
 
+use crate::cpu_step::CpuStep;
 use crate::network::{FlatOptimizer, QNet};
 use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::{DqnConfig, DqnError, ExplorationClock, LossKind, ReplaySampling, TargetUpdateUnit};
@@ -67,6 +68,11 @@ pub struct DqnAgent {
     discount: Vec<f32>,
     obs_t: Vec<f32>,
     next_obs_t: Vec<f32>,
+    /// The allocation-free CPU step's buffers, made at the first gradient step.
+    cpu_step: Option<CpuStep>,
+    /// Take the tensor path on the CPU too (the reference the CPU step is tested against).
+    #[cfg(test)]
+    tensor_path: bool,
     pub(crate) num_steps: u64,
     pub(crate) num_updates: u64,
     pub(crate) num_target_updates: u64,
@@ -181,6 +187,9 @@ impl DqnAgent {
             discount: Vec::new(),
             obs_t: Vec::new(),
             next_obs_t: Vec::new(),
+            cpu_step: None,
+            #[cfg(test)]
+            tensor_path: false,
             num_steps: 0,
             num_updates: 0,
             num_target_updates: 0,
@@ -421,6 +430,50 @@ impl DqnAgent {
         self.discount.clear();
         self.discount
             .extend(self.batch.terminated.iter().map(|&d| gamma * (1.0 - d)));
+        #[cfg(test)]
+        let cpu = self.device == Device::Cpu && !self.tensor_path;
+        #[cfg(not(test))]
+        let cpu = self.device == Device::Cpu;
+        let (loss_v, grad) = if cpu {
+            let bs = self.batch.batch_size;
+            if self.cpu_step.as_ref().map(CpuStep::batch_size) != Some(bs) {
+                self.cpu_step = Some(CpuStep::new(self.online.shape(), bs)?);
+            }
+            let step = self.cpu_step.as_mut().expect("made above");
+            let _ng = tch::no_grad_guard();
+            let loss = step.run(
+                &mut self.online,
+                &self.target,
+                &self.batch,
+                &self.discount,
+                self.config.double_dqn,
+                self.config.loss,
+            )?;
+            (loss, self.online.grad_flat()?.shallow_clone())
+        } else {
+            self.tensor_step()?
+        };
+        self.optim
+            .step(self.online.params(), &grad, self.config.max_grad_norm)?;
+        self.num_updates += 1;
+        self.last_loss = Some(loss_v);
+        if self.config.exploration_clock == ExplorationClock::GradientSteps {
+            self.advance_exploration();
+        }
+        if self.config.target_update_unit == TargetUpdateUnit::GradientSteps
+            && self
+                .num_updates
+                .is_multiple_of(self.config.target_update_interval as u64)
+        {
+            self.update_target()?;
+        }
+        Ok(Some(loss_v))
+    }
+
+    /// The gradient step's forward and backward pass with one libtorch tensor per
+    /// intermediate: the path on devices other than the CPU, and the reference the CPU step
+    /// ([`CpuStep`]) is tested against. Returns the loss and the flat gradient.
+    fn tensor_step(&mut self) -> Result<(f32, Tensor), DqnError> {
         let b = &self.batch;
         let bs = b.batch_size;
         let d = self.obs_dim;
@@ -468,22 +521,7 @@ impl DqnAgent {
         };
         let d_out = q_all.f_zeros_like()?.f_scatter(0, &actions, &d_q)?;
         let grad = self.online.backward_t(&inputs, &d_out)?.shallow_clone();
-        self.optim
-            .step(self.online.params(), &grad, self.config.max_grad_norm)?;
-        let loss_v = loss.f_double_value(&[])? as f32;
-        self.num_updates += 1;
-        self.last_loss = Some(loss_v);
-        if self.config.exploration_clock == ExplorationClock::GradientSteps {
-            self.advance_exploration();
-        }
-        if self.config.target_update_unit == TargetUpdateUnit::GradientSteps
-            && self
-                .num_updates
-                .is_multiple_of(self.config.target_update_interval as u64)
-        {
-            self.update_target()?;
-        }
-        Ok(Some(loss_v))
+        Ok((loss.f_double_value(&[])? as f32, grad))
     }
 
     /// Updates the target network from the online one: a hard copy when `tau == 1`, else the
@@ -516,5 +554,84 @@ impl DqnAgent {
     /// Target parameters flattened in storage order.
     pub fn target_parameters(&self) -> Result<Vec<f32>, DqnError> {
         self.target.flat_values()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ActivationKind, Exploration, OptimizerKind};
+
+    /// Trains two agents of one seed on one transition stream, one on the CPU step and one
+    /// on the tensor path, and returns both online parameter vectors and both loss series.
+    fn both_paths(cfg: DqnConfig, obs_dim: usize, n_actions: usize) -> [(Vec<f32>, Vec<f32>); 2] {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let stream: Vec<Transition> = (0..600)
+            .map(|_| Transition {
+                obs: (0..obs_dim).map(|_| rng.random_range(-2.0..2.0)).collect(),
+                action: rng.random_range(0..n_actions),
+                reward: rng.random_range(-3.0..1.0),
+                next_obs: (0..obs_dim).map(|_| rng.random_range(-2.0..2.0)).collect(),
+                terminated: rng.random_bool(0.1),
+                truncated: false,
+            })
+            .collect();
+        [false, true].map(|tensor_path| {
+            let mut agent = DqnAgent::new(obs_dim, n_actions, cfg.clone()).unwrap();
+            agent.tensor_path = tensor_path;
+            let mut losses = Vec::new();
+            for t in &stream {
+                agent.observe(t.clone()).unwrap();
+                losses.extend(agent.last_loss());
+            }
+            (agent.online_parameters().unwrap(), losses)
+        })
+    }
+
+    #[test]
+    fn cpu_step_is_bit_identical_to_the_tensor_step() {
+        let mut cases = 0;
+        for batch_size in [64, 32, 50] {
+            for loss in [LossKind::Huber, LossKind::Mse] {
+                for double_dqn in [false, true] {
+                    for (activation, optimizer) in [
+                        (ActivationKind::Relu, OptimizerKind::Adam),
+                        (ActivationKind::Tanh, OptimizerKind::RmsProp),
+                    ] {
+                        let cfg = DqnConfig {
+                            batch_size,
+                            learning_starts: batch_size,
+                            buffer_size: 400,
+                            hidden_sizes: vec![32, 16],
+                            learning_rate: 1e-3,
+                            target_update_interval: 50,
+                            exploration: Exploration::Constant { epsilon: 0.1 },
+                            loss,
+                            double_dqn,
+                            activation,
+                            optimizer,
+                            seed: 3,
+                            ..DqnConfig::default()
+                        };
+                        let [(fast, fast_loss), (reference, ref_loss)] = both_paths(cfg, 6, 5);
+                        let what = format!("{batch_size} {loss:?} {double_dqn} {activation:?}");
+                        assert_eq!(fast.len(), reference.len());
+                        let differ = fast
+                            .iter()
+                            .zip(&reference)
+                            .filter(|(a, b)| a.to_bits() != b.to_bits())
+                            .count();
+                        assert_eq!(differ, 0, "{what}: {differ} parameters differ");
+                        assert_eq!(fast_loss.len(), ref_loss.len(), "{what}");
+                        assert!(fast_loss.len() > 500, "{what}");
+                        for (a, b) in fast_loss.iter().zip(&ref_loss) {
+                            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{what}: {a} {b}");
+                        }
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(cases, 24);
     }
 }

@@ -47,6 +47,7 @@
 mod agent;
 pub mod checkpoint;
 mod config;
+mod cpu_step;
 mod error;
 mod network;
 mod replay;

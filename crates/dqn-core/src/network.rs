@@ -28,6 +28,26 @@ pub(crate) type TensorMap = HashMap<String, (Vec<usize>, Vec<f32>)>;
 /// One named tensor: `(name, shape, f32 values)`.
 pub(crate) type NamedTensor = (String, Vec<usize>, Vec<f32>);
 
+/// The values of a contiguous f32 CPU tensor.
+///
+/// # Safety
+/// `t` must be a defined, contiguous CPU tensor of kind `Float`, and no mutable slice of its
+/// data may be alive while the returned one is.
+pub(crate) unsafe fn cpu_slice(t: &Tensor) -> &[f32] {
+    // SAFETY: as the caller promises; `numel` elements of f32 start at `data_ptr`.
+    unsafe { std::slice::from_raw_parts(t.data_ptr() as *const f32, t.numel()) }
+}
+
+/// The values of a contiguous f32 CPU tensor, writable.
+///
+/// # Safety
+/// As [`cpu_slice`], and no other slice of the tensor's data may be alive while the returned
+/// one is.
+pub(crate) unsafe fn cpu_slice_mut(t: &mut Tensor) -> &mut [f32] {
+    // SAFETY: as the caller promises.
+    unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, t.numel()) }
+}
+
 /// Name of the parameter tensors of Linear layer `layer` (0-based), PyTorch style.
 pub(crate) fn layer_prefix(layer: usize) -> String {
     format!("net.{}", 2 * layer)
@@ -51,6 +71,8 @@ pub(crate) struct QNet {
     views: Vec<Tensor>,
     /// Bias views shaped `[out, 1]` for the feature-major forward.
     bias_cols: Vec<Tensor>,
+    /// Transposed weight views (`[in, out]`) for the backward pass.
+    weights_t: Vec<Tensor>,
     /// Trainable networks: flat gradient buffer and its per-tensor views.
     grad: Option<(Tensor, Vec<Tensor>)>,
     vs: nn::VarStore,
@@ -100,6 +122,7 @@ impl QNet {
             names,
             views: Vec::new(),
             bias_cols: Vec::new(),
+            weights_t: Vec::new(),
             grad: None,
             vs: nn::VarStore::new(device),
         };
@@ -108,6 +131,11 @@ impl QNet {
             .views
             .chunks(2)
             .map(|wb| wb[1].f_unsqueeze(1))
+            .collect::<Result<_, _>>()?;
+        net.weights_t = net
+            .views
+            .chunks(2)
+            .map(|wb| wb[0].f_tr())
             .collect::<Result<_, _>>()?;
         if trainable {
             let g = Tensor::f_zeros([net.num_params() as i64], (Kind::Float, device))?;
@@ -157,6 +185,15 @@ impl QNet {
 
     pub(crate) fn var_store(&self) -> &nn::VarStore {
         &self.vs
+    }
+
+    /// The flat gradient buffer of a trainable network.
+    pub(crate) fn grad_flat(&self) -> Result<&Tensor, DqnError> {
+        self.grad.as_ref().map(|(g, _)| g).ok_or_else(|| {
+            DqnError::Torch(tch::TchError::Torch(
+                "no gradient on a frozen network".into(),
+            ))
+        })
     }
 
     pub(crate) fn names(&self) -> &[String] {
@@ -245,6 +282,82 @@ impl QNet {
                     ActivationKind::Relu => inputs[l].f_threshold_backward(&dh, 0.0)?,
                     ActivationKind::Tanh => Tensor::f_tanh_backward(&dh, &inputs[l])?,
                 };
+            }
+        }
+        Ok(flat)
+    }
+
+    /// [`forward_train_t`](Self::forward_train_t) into preallocated outputs: `outs[l]` (`[out_l,
+    /// batch]`, contiguous CPU f32) receives layer `l`'s output, post-activation for hidden
+    /// layers, so the last one holds the Q-values. The same kernels on the same operands as
+    /// `forward_train_t` (`addmm` into `out`, the activation in place), so the values are the
+    /// same bits; nothing is allocated.
+    pub(crate) fn forward_into(&self, x_t: &Tensor, outs: &mut [Tensor]) -> Result<(), DqnError> {
+        let n_layers = self.views.len() / 2;
+        debug_assert_eq!(outs.len(), n_layers);
+        for l in 0..n_layers {
+            let (done, rest) = outs.split_at_mut(l);
+            let input = if l == 0 { x_t } else { &done[l - 1] };
+            let out = &mut rest[0];
+            let _ = self.bias_cols[l].f_addmm_out(out, &self.views[2 * l], input)?;
+            if l + 1 < n_layers {
+                let _ = match self.activation {
+                    ActivationKind::Relu => out.f_relu_()?,
+                    ActivationKind::Tanh => out.f_tanh_()?,
+                };
+            }
+        }
+        Ok(())
+    }
+
+    /// [`backward_t`](Self::backward_t) into preallocated buffers, after
+    /// [`forward_into`](Self::forward_into) of `x_t` into `outs`. `inputs_t[l]` is layer `l`'s
+    /// input transposed (`x_t.tr()`, `outs[0].tr()`, ...), `d_hidden[l - 1]` (`[in_l, batch]`)
+    /// receives the gradient with respect to layer `l`'s input for `l ≥ 1`. The GEMMs and the
+    /// bias reduction are `backward_t`'s kernels writing into their outputs; the ReLU
+    /// derivative (`0` where the layer's input is `≤ 0`, libtorch's `threshold_backward`) is
+    /// applied in place, so the gradient is the same bits.
+    pub(crate) fn backward_into(
+        &mut self,
+        outs: &[Tensor],
+        inputs_t: &[Tensor],
+        d_out_t: &Tensor,
+        d_hidden: &mut [Tensor],
+    ) -> Result<&Tensor, DqnError> {
+        let (flat, gviews) = self.grad.as_mut().ok_or_else(|| {
+            DqnError::Torch(tch::TchError::Torch("backward on a frozen network".into()))
+        })?;
+        let n_layers = self.views.len() / 2;
+        for l in (0..n_layers).rev() {
+            let dz = if l + 1 == n_layers {
+                d_out_t
+            } else {
+                &d_hidden[l]
+            };
+            let _ = dz.f_mm_out(&gviews[2 * l], &inputs_t[l])?;
+            let _ =
+                dz.f_sum_intlist_out(&gviews[2 * l + 1], [1i64].as_slice(), false, Kind::Float)?;
+            if l > 0 {
+                let (below, here) = d_hidden.split_at_mut(l);
+                let dh = &mut below[l - 1];
+                let dz = if l + 1 == n_layers { d_out_t } else { &here[0] };
+                let _ = self.weights_t[l].f_mm_out(dh, dz)?;
+                match self.activation {
+                    ActivationKind::Relu => {
+                        // SAFETY: `dh` and `outs[l - 1]` are distinct contiguous f32 CPU
+                        // tensors of the same `[in_l, batch]` shape (checked by the caller,
+                        // `CpuStep::new`), and no other reference to their data is alive.
+                        let (g, h) = unsafe { (cpu_slice_mut(dh), cpu_slice(&outs[l - 1])) };
+                        // A select, not a branch, so that the loop vectorises.
+                        for (g, &h) in g.iter_mut().zip(h) {
+                            *g = if h <= 0.0 { 0.0 } else { *g };
+                        }
+                    }
+                    ActivationKind::Tanh => {
+                        let dy = dh.shallow_clone();
+                        let _ = Tensor::f_tanh_backward_grad_input(dh, &dy, &outs[l - 1])?;
+                    }
+                }
             }
         }
         Ok(flat)

@@ -1,0 +1,198 @@
+//! The training step on the CPU without per-step allocations.
+//!
+//! For small networks (6-128-64-25 at batch 64) the tensor version of
+//! [`DqnAgent::train_step`](crate::DqnAgent::train_step) spent about half its time outside the
+//! matrix products: libtorch's per-operator dispatch and a fresh allocation for each of about
+//! fifty intermediate tensors. [`CpuStep`] keeps every intermediate in a tensor allocated once
+//! per batch size, runs the GEMMs, the bias reductions and the activations with the same
+//! libtorch kernels into those tensors (18 libtorch calls per step for two hidden layers, 49
+//! before), and does the element-wise rest (TD targets, the loss and its derivative, gather and
+//! scatter of the chosen actions, the ReLU derivative) in plain Rust with the same IEEE
+//! operations in the same order. The step gives the same bits as the tensor path it replaces
+//! (unit test `cpu_step_is_bit_identical_to_the_tensor_step`: 24 configurations, every
+//! parameter after 600 steps); only the reported loss is summed in f64 here, so it can differ
+//! from libtorch's f32 mean in its last digits. It feeds nothing back into training.
+
+use tch::{Device, Kind, Tensor};
+
+use crate::network::{QNet, cpu_slice, cpu_slice_mut};
+use crate::replay::Batch;
+use crate::{DqnError, LossKind};
+
+/// Preallocated tensors and buffers for one network shape and batch size.
+#[derive(Debug)]
+pub(crate) struct CpuStep {
+    batch_size: usize,
+    obs_t: Tensor,
+    next_obs_t: Tensor,
+    /// The target network's layer outputs on the next observations.
+    target_out: Vec<Tensor>,
+    /// The online network's layer outputs on the next observations (Double DQN).
+    online_next_out: Vec<Tensor>,
+    /// The online network's layer outputs on the observations, kept for the backward pass.
+    online_out: Vec<Tensor>,
+    /// Layer `l`'s input transposed: `obs_t.tr()`, `online_out[0].tr()`, ...
+    inputs_t: Vec<Tensor>,
+    /// Gradient with respect to the Q-values, `[n_actions, batch]`.
+    d_out: Tensor,
+    /// `d_hidden[l - 1]`: gradient with respect to layer `l`'s input (`l ≥ 1`).
+    d_hidden: Vec<Tensor>,
+    td: Vec<f32>,
+    diff: Vec<f32>,
+}
+
+fn zeros(rows: usize, cols: usize) -> Result<Tensor, DqnError> {
+    Ok(Tensor::f_zeros(
+        [rows as i64, cols as i64],
+        (Kind::Float, Device::Cpu),
+    )?)
+}
+
+fn layer_outputs(shape: &[usize], batch: usize) -> Result<Vec<Tensor>, DqnError> {
+    shape[1..].iter().map(|&n| zeros(n, batch)).collect()
+}
+
+/// `[rows][cols]` row-major `src` into `[cols][rows]` row-major `dst`.
+fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+    for (r, row) in src.chunks_exact(cols).take(rows).enumerate() {
+        for (c, &v) in row.iter().enumerate() {
+            dst[c * rows + r] = v;
+        }
+    }
+}
+
+impl CpuStep {
+    /// Buffers for a network of `shape` (`[in, hidden.., out]`) trained on batches of
+    /// `batch_size`.
+    pub(crate) fn new(shape: &[usize], batch_size: usize) -> Result<Self, DqnError> {
+        let (d, a) = (shape[0], shape[shape.len() - 1]);
+        let obs_t = zeros(d, batch_size)?;
+        let online_out = layer_outputs(shape, batch_size)?;
+        let mut inputs_t = vec![obs_t.f_tr()?];
+        for h in &online_out[..online_out.len() - 1] {
+            inputs_t.push(h.f_tr()?);
+        }
+        Ok(CpuStep {
+            batch_size,
+            next_obs_t: zeros(d, batch_size)?,
+            target_out: layer_outputs(shape, batch_size)?,
+            online_next_out: layer_outputs(shape, batch_size)?,
+            inputs_t,
+            online_out,
+            obs_t,
+            d_out: zeros(a, batch_size)?,
+            d_hidden: shape[1..shape.len() - 1]
+                .iter()
+                .map(|&n| zeros(n, batch_size))
+                .collect::<Result<_, _>>()?,
+            td: vec![0.0; batch_size],
+            diff: vec![0.0; batch_size],
+        })
+    }
+
+    /// The batch size the buffers were made for.
+    pub(crate) fn batch_size(&self) -> usize {
+        self.batch_size
+    }
+
+    /// One step's forward and backward pass on `batch`: writes the gradient of the mean loss
+    /// into `online`'s flat gradient buffer and returns the loss. `discount[j]` is
+    /// `γ (1 − terminated_j)`.
+    pub(crate) fn run(
+        &mut self,
+        online: &mut QNet,
+        target: &QNet,
+        batch: &Batch,
+        discount: &[f32],
+        double_dqn: bool,
+        loss: LossKind,
+    ) -> Result<f32, DqnError> {
+        let bs = self.batch_size;
+        let d = online.shape()[0];
+        // SAFETY (every `cpu_slice`/`cpu_slice_mut` below): the tensors are this struct's own
+        // contiguous f32 CPU tensors, made in `new`, whose shapes the `_out` kernels keep; each
+        // slice lives only while no libtorch call runs and no other slice of the same tensor
+        // is alive.
+        transpose(&batch.obs, bs, d, unsafe { cpu_slice_mut(&mut self.obs_t) });
+        transpose(&batch.next_obs, bs, d, unsafe {
+            cpu_slice_mut(&mut self.next_obs_t)
+        });
+        target.forward_into(&self.next_obs_t, &mut self.target_out)?;
+        let last = self.target_out.len() - 1;
+        if double_dqn {
+            online.forward_into(&self.next_obs_t, &mut self.online_next_out)?;
+        }
+        {
+            let next_q = unsafe { cpu_slice(&self.target_out[last]) };
+            let n_actions = next_q.len() / bs;
+            let choose = unsafe { cpu_slice(&self.online_next_out[last]) };
+            for j in 0..bs {
+                let v = if double_dqn {
+                    // libtorch's `argmax`: the first largest, NaN counting as the largest.
+                    let mut best = 0;
+                    for i in 1..n_actions {
+                        let (x, b) = (choose[i * bs + j], choose[best * bs + j]);
+                        if x > b || (x.is_nan() && !b.is_nan()) {
+                            best = i;
+                        }
+                    }
+                    next_q[best * bs + j]
+                } else {
+                    // libtorch's `amax`: NaN propagates.
+                    let mut m = next_q[j];
+                    for i in 1..n_actions {
+                        let x = next_q[i * bs + j];
+                        if x > m || x.is_nan() {
+                            m = x;
+                        }
+                    }
+                    m
+                };
+                // `addcmul(r, discount, v)`: libtorch's CPU kernel fuses the product and the
+                // sum (one rounding; measured with its AVX2 kernels, the ones every machine
+                // of this project runs).
+                self.td[j] = discount[j].mul_add(v, batch.rewards[j]);
+            }
+        }
+        online.forward_into(&self.obs_t, &mut self.online_out)?;
+        let loss_value = {
+            let q_all = unsafe { cpu_slice(&self.online_out[last]) };
+            let d_out = unsafe { cpu_slice_mut(&mut self.d_out) };
+            d_out.fill(0.0);
+            let mut sum = 0.0f64;
+            for j in 0..bs {
+                let a = batch.actions[j] as usize;
+                let diff = q_all[a * bs + j] - self.td[j];
+                self.diff[j] = diff;
+                let ad = f64::from(diff.abs());
+                sum += match loss {
+                    LossKind::Mse => ad * ad,
+                    LossKind::Huber if ad < 1.0 => 0.5 * ad * ad,
+                    LossKind::Huber => ad - 0.5,
+                };
+            }
+            // `diff · (2 / batch)` (MSE) or `clamp(diff, −1, 1) · (1 / batch)` (Huber): the
+            // scalar is rounded to f32 first, as libtorch's `mul` with a scalar does.
+            let scale = match loss {
+                LossKind::Mse => (2.0 / bs as f64) as f32,
+                LossKind::Huber => (1.0 / bs as f64) as f32,
+            };
+            for j in 0..bs {
+                let a = batch.actions[j] as usize;
+                let g = match loss {
+                    LossKind::Mse => self.diff[j],
+                    LossKind::Huber => self.diff[j].clamp(-1.0, 1.0),
+                };
+                d_out[a * bs + j] = g * scale;
+            }
+            (sum / bs as f64) as f32
+        };
+        online.backward_into(
+            &self.online_out,
+            &self.inputs_t,
+            &self.d_out,
+            &mut self.d_hidden,
+        )?;
+        Ok(loss_value)
+    }
+}
