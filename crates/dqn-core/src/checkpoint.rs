@@ -272,6 +272,12 @@ impl DqnAgent {
                 agent.obs_dim
             )));
         }
+        if let Some(a) = buffer.max_action().filter(|&a| a >= agent.n_actions) {
+            return Err(bad(format!(
+                "holds action {a}, the agent has {} actions",
+                agent.n_actions
+            )));
+        }
         agent.buffer = buffer;
         Ok(agent)
     }

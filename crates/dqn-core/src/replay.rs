@@ -135,6 +135,11 @@ impl ReplayBuffer {
         self.total_pushed
     }
 
+    /// The largest action stored (`None` when empty).
+    pub fn max_action(&self) -> Option<usize> {
+        self.actions.iter().copied().max()
+    }
+
     /// Removes everything (keeps the allocation).
     pub fn clear(&mut self) {
         self.obs.clear();

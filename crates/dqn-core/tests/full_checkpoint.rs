@@ -133,6 +133,25 @@ fn torn_and_foreign_sets_are_refused() {
     // Garbage in the buffer file.
     std::fs::write(replay_path(dir.join("c")), b"not a buffer").unwrap();
     bad_checkpoint(DqnAgent::load_full(dir.join("c")));
+    // A buffer whose actions the agent does not have (the sidecar's count matches).
+    agent.save_full(dir.join("e")).unwrap();
+    let mut foreign = ReplayBuffer::new(50, 3).unwrap();
+    for i in 0..40 {
+        foreign
+            .push(Transition {
+                obs: vec![0.0; 3],
+                action: if i == 17 { 9 } else { 1 },
+                reward: 0.0,
+                next_obs: vec![0.0; 3],
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+    }
+    let bytes = foreign.to_safetensors_bytes().unwrap();
+    std::fs::write(replay_path(dir.join("e")), bytes).unwrap();
+    let msg = bad_checkpoint(DqnAgent::load_full(dir.join("e")));
+    assert!(msg.contains("action 9"), "{msg}");
     // A missing training-state file.
     agent.save_full(dir.join("d")).unwrap();
     std::fs::remove_file(checkpoint_paths(dir.join("d")).1).unwrap();
