@@ -5,7 +5,7 @@
 //! matrix products: libtorch's per-operator dispatch and a fresh allocation for each of about
 //! fifty intermediate tensors. [`CpuStep`] keeps every intermediate in a tensor allocated once
 //! per batch size, runs the GEMMs, the bias reductions and the activations with the same
-//! libtorch kernels into those tensors (18 libtorch calls per step for two hidden layers, 49
+//! libtorch kernels into those tensors (18 libtorch calls per step for two hidden layers, 48
 //! before), and does the element-wise rest (TD targets, the loss and its derivative, gather and
 //! scatter of the chosen actions, the ReLU derivative) in plain Rust with the same IEEE
 //! operations in the same order. The step gives the same bits as the tensor path it replaces
