@@ -51,6 +51,48 @@ pub struct Batch {
     pub truncated: Vec<bool>,
 }
 
+/// Rewrites the `__metadata__` object at the start of a safetensors header with its keys
+/// sorted, so that the same buffer always gives the same bytes: safetensors takes the metadata
+/// as a `HashMap`, whose order changes from one process to the next. The object keeps its
+/// length (the same keys and values, compact JSON), so no offset changes; anything unexpected
+/// leaves the bytes as they are.
+fn sort_header_metadata(bytes: &mut [u8]) {
+    const PREFIX: &[u8] = b"{\"__metadata__\":";
+    let Some(n) = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .and_then(|b| usize::try_from(u64::from_le_bytes(b)).ok())
+    else {
+        return;
+    };
+    let Some(header) = bytes.get_mut(8..8usize.saturating_add(n)) else {
+        return;
+    };
+    if !header.starts_with(PREFIX) {
+        return;
+    }
+    let start = PREFIX.len();
+    // Our keys and values hold no braces, so the object ends at the first `}`.
+    let Some(len) = header[start..]
+        .iter()
+        .position(|&b| b == b'}')
+        .map(|i| i + 1)
+    else {
+        return;
+    };
+    let object = &header[start..start + len];
+    let Ok(map) = serde_json::from_slice::<std::collections::BTreeMap<String, String>>(object)
+    else {
+        return;
+    };
+    let Ok(sorted) = serde_json::to_vec(&map) else {
+        return;
+    };
+    if sorted.len() == len {
+        header[start..start + len].copy_from_slice(&sorted);
+    }
+}
+
 /// Fixed-capacity ring buffer of transitions.
 ///
 /// Memory grows with the number of stored transitions up to `capacity`, after which the
@@ -383,7 +425,9 @@ impl ReplayBuffer {
             ("pos".to_string(), self.pos.to_string()),
             ("total_pushed".to_string(), self.total_pushed.to_string()),
         ]);
-        safetensors::serialize(views, Some(meta)).map_err(bad)
+        let mut bytes = safetensors::serialize(views, Some(meta)).map_err(bad)?;
+        sort_header_metadata(&mut bytes);
+        Ok(bytes)
     }
 
     /// Reads a buffer written by [`to_safetensors_bytes`](Self::to_safetensors_bytes).

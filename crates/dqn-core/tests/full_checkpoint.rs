@@ -244,3 +244,38 @@ fn gradient_step_clocks_and_distinct_minibatches() {
         Err(DqnError::NotEnoughSamples { .. })
     ));
 }
+
+/// The buffer's file is the same bytes every time: its header's metadata keys are sorted
+/// (safetensors takes them as a `HashMap`, whose order changes with each map's hasher).
+#[test]
+fn a_buffer_always_gives_the_same_bytes() {
+    let mut buf = ReplayBuffer::new(10, 2).unwrap();
+    for i in 0..13 {
+        buf.push(Transition {
+            obs: vec![i as f32, 1.0],
+            action: i % 3,
+            reward: -(i as f32),
+            next_obs: vec![0.5, i as f32],
+            terminated: i % 4 == 0,
+            truncated: false,
+        })
+        .unwrap();
+    }
+    let first = buf.to_safetensors_bytes().unwrap();
+    for _ in 0..32 {
+        assert_eq!(buf.to_safetensors_bytes().unwrap(), first);
+    }
+    let n = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&first[8..8 + n]).unwrap();
+    let keys = ["capacity", "format", "obs_dim", "pos", "total_pushed"];
+    let at: Vec<usize> = keys
+        .iter()
+        .map(|k| header.find(&format!("\"{k}\"")).unwrap())
+        .collect();
+    assert!(at.windows(2).all(|w| w[0] < w[1]), "{header}");
+    assert!(
+        header.starts_with("{\"__metadata__\":{\"capacity\""),
+        "{header}"
+    );
+    assert_eq!(ReplayBuffer::from_safetensors_bytes(&first).unwrap(), buf);
+}
