@@ -41,7 +41,10 @@
 //! The agent never changes libtorch's global thread count; for small networks one intra-op
 //! thread (`tch::set_num_threads(1)`) is usually fastest and lets you run one agent per core.
 //! All parameters of a network live in one flat tensor, so the optimiser, gradient clipping and
-//! target updates are single passes (on the CPU the optimiser is a fused Rust loop).
+//! target updates are single passes (on the CPU the optimiser is a fused Rust loop). On the CPU
+//! a gradient step also allocates nothing: its intermediates live in tensors made once per
+//! batch size, and its element-wise part runs in Rust, with the same bits as a step built
+//! from one libtorch tensor per intermediate (the path other devices take).
 #![warn(missing_docs)]
 
 mod agent;
