@@ -4,7 +4,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Reduction, Tensor};
 
-use crate::cpu_step::CpuStep;
+use crate::cpu_step::{CpuStep, transpose};
 use crate::network::{FlatOptimizer, QNet};
 use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::{DqnConfig, DqnError, ExplorationClock, LossKind, ReplaySampling, TargetUpdateUnit};
@@ -122,15 +122,11 @@ impl Drop for DenormalGuard {
     }
 }
 
-/// `[rows][cols]` row-major → `[cols][rows]` row-major.
+/// `[rows][cols]` row-major → `[cols][rows]` row-major, into a vector sized to fit.
 fn transpose_into(src: &[f32], rows: usize, cols: usize, dst: &mut Vec<f32>) {
     dst.clear();
     dst.resize(rows * cols, 0.0);
-    for (r, row) in src.chunks_exact(cols).take(rows).enumerate() {
-        for (c, &v) in row.iter().enumerate() {
-            dst[c * rows + r] = v;
-        }
-    }
+    transpose(src, rows, cols, dst);
 }
 
 fn argmax_first(v: &[f32]) -> usize {

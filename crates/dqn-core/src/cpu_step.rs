@@ -38,7 +38,6 @@ pub(crate) struct CpuStep {
     /// `d_hidden[l - 1]`: gradient with respect to layer `l`'s input (`l ≥ 1`).
     d_hidden: Vec<Tensor>,
     td: Vec<f32>,
-    diff: Vec<f32>,
 }
 
 fn zeros(rows: usize, cols: usize) -> Result<Tensor, DqnError> {
@@ -53,7 +52,7 @@ fn layer_outputs(shape: &[usize], batch: usize) -> Result<Vec<Tensor>, DqnError>
 }
 
 /// `[rows][cols]` row-major `src` into `[cols][rows]` row-major `dst`.
-fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
+pub(crate) fn transpose(src: &[f32], rows: usize, cols: usize, dst: &mut [f32]) {
     for (r, row) in src.chunks_exact(cols).take(rows).enumerate() {
         for (c, &v) in row.iter().enumerate() {
             dst[c * rows + r] = v;
@@ -86,7 +85,6 @@ impl CpuStep {
                 .map(|&n| zeros(n, batch_size))
                 .collect::<Result<_, _>>()?,
             td: vec![0.0; batch_size],
-            diff: vec![0.0; batch_size],
         })
     }
 
@@ -159,30 +157,23 @@ impl CpuStep {
             let q_all = unsafe { cpu_slice(&self.online_out[last]) };
             let d_out = unsafe { cpu_slice_mut(&mut self.d_out) };
             d_out.fill(0.0);
-            let mut sum = 0.0f64;
-            for j in 0..bs {
-                let a = batch.actions[j] as usize;
-                let diff = q_all[a * bs + j] - self.td[j];
-                self.diff[j] = diff;
-                let ad = f64::from(diff.abs());
-                sum += match loss {
-                    LossKind::Mse => ad * ad,
-                    LossKind::Huber if ad < 1.0 => 0.5 * ad * ad,
-                    LossKind::Huber => ad - 0.5,
-                };
-            }
             // `diff · (2 / batch)` (MSE) or `clamp(diff, −1, 1) · (1 / batch)` (Huber): the
             // scalar is rounded to f32 first, as libtorch's `mul` with a scalar does.
             let scale = match loss {
                 LossKind::Mse => (2.0 / bs as f64) as f32,
                 LossKind::Huber => (1.0 / bs as f64) as f32,
             };
+            let mut sum = 0.0f64;
             for j in 0..bs {
                 let a = batch.actions[j] as usize;
-                let g = match loss {
-                    LossKind::Mse => self.diff[j],
-                    LossKind::Huber => self.diff[j].clamp(-1.0, 1.0),
+                let diff = q_all[a * bs + j] - self.td[j];
+                let ad = f64::from(diff.abs());
+                let (term, g) = match loss {
+                    LossKind::Mse => (ad * ad, diff),
+                    LossKind::Huber if ad < 1.0 => (0.5 * ad * ad, diff.clamp(-1.0, 1.0)),
+                    LossKind::Huber => (ad - 0.5, diff.clamp(-1.0, 1.0)),
                 };
+                sum += term;
                 d_out[a * bs + j] = g * scale;
             }
             (sum / bs as f64) as f32

@@ -48,6 +48,11 @@ pub(crate) unsafe fn cpu_slice_mut(t: &mut Tensor) -> &mut [f32] {
     unsafe { std::slice::from_raw_parts_mut(t.data_ptr() as *mut f32, t.numel()) }
 }
 
+/// The error of asking a frozen (target) network for what only a trainable one has.
+fn frozen(what: &str) -> DqnError {
+    DqnError::Torch(tch::TchError::Torch(format!("{what} on a frozen network")))
+}
+
 /// Name of the parameter tensors of Linear layer `layer` (0-based), PyTorch style.
 pub(crate) fn layer_prefix(layer: usize) -> String {
     format!("net.{}", 2 * layer)
@@ -189,11 +194,10 @@ impl QNet {
 
     /// The flat gradient buffer of a trainable network.
     pub(crate) fn grad_flat(&self) -> Result<&Tensor, DqnError> {
-        self.grad.as_ref().map(|(g, _)| g).ok_or_else(|| {
-            DqnError::Torch(tch::TchError::Torch(
-                "no gradient on a frozen network".into(),
-            ))
-        })
+        self.grad
+            .as_ref()
+            .map(|(g, _)| g)
+            .ok_or_else(|| frozen("no gradient"))
     }
 
     pub(crate) fn names(&self) -> &[String] {
@@ -267,9 +271,7 @@ impl QNet {
         inputs: &[Tensor],
         d_out_t: &Tensor,
     ) -> Result<&Tensor, DqnError> {
-        let (flat, gviews) = self.grad.as_mut().ok_or_else(|| {
-            DqnError::Torch(tch::TchError::Torch("backward on a frozen network".into()))
-        })?;
+        let (flat, gviews) = self.grad.as_mut().ok_or_else(|| frozen("backward"))?;
         let n_layers = self.views.len() / 2;
         let mut dz = d_out_t.shallow_clone();
         for l in (0..n_layers).rev() {
@@ -324,23 +326,17 @@ impl QNet {
         d_out_t: &Tensor,
         d_hidden: &mut [Tensor],
     ) -> Result<&Tensor, DqnError> {
-        let (flat, gviews) = self.grad.as_mut().ok_or_else(|| {
-            DqnError::Torch(tch::TchError::Torch("backward on a frozen network".into()))
-        })?;
+        let (flat, gviews) = self.grad.as_mut().ok_or_else(|| frozen("backward"))?;
         let n_layers = self.views.len() / 2;
         for l in (0..n_layers).rev() {
-            let dz = if l + 1 == n_layers {
-                d_out_t
-            } else {
-                &d_hidden[l]
-            };
+            // `d_hidden[l]` is the gradient at layer `l`'s output, below the last layer.
+            let (below, here) = d_hidden.split_at_mut(l);
+            let dz = if l + 1 == n_layers { d_out_t } else { &here[0] };
             let _ = dz.f_mm_out(&gviews[2 * l], &inputs_t[l])?;
             let _ =
                 dz.f_sum_intlist_out(&gviews[2 * l + 1], [1i64].as_slice(), false, Kind::Float)?;
             if l > 0 {
-                let (below, here) = d_hidden.split_at_mut(l);
                 let dh = &mut below[l - 1];
-                let dz = if l + 1 == n_layers { d_out_t } else { &here[0] };
                 let _ = self.weights_t[l].f_mm_out(dh, dz)?;
                 match self.activation {
                     ActivationKind::Relu => {
