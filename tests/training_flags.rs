@@ -778,7 +778,7 @@ fn eval_keep_most_cooperative_keeps_the_most_cooperative_evaluation_and_resumes_
     };
     train_selection_until(&SelectionArgs::parse_from(argv(&cut, "0")), driver, &stop).unwrap();
     watcher.join().unwrap();
-    let resumed = resume_selection(&cut, None, 1, &StopSignal::never()).unwrap();
+    let resumed = resume_selection(&cut, None, 1, 1, &StopSignal::never()).unwrap();
     assert_eq!(bytes(resumed.files[0].clone()), bytes(run.files[0].clone()));
     assert_eq!(
         bytes(cut.join("episodes.csv")).len(),

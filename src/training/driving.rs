@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     BestNetwork, BestRecord, ResumeArgs, Selection, TrainingAverage, check_resumed_config, finite,
-    one, safetensors_bytes, write_result,
+    one, one_u8, safetensors_bytes, write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -218,6 +218,12 @@ pub struct DrivingArgs {
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
+    /// Threads of each gradient step on the CPU, 1 or 2 (`DqnAgent::set_step_threads`):
+    /// with 2 the independent forward passes and products of a step run on two threads.
+    /// The same results as 1; worth it when a core is otherwise idle.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    #[serde(default = "one_u8")]
+    pub step_threads: u8,
     /// Output directory (refused if it exists and is not empty, unless --force).
     #[arg(long, default_value = "runs/driving")]
     pub out: PathBuf,
@@ -296,6 +302,7 @@ pub fn resume_driving(
     out: &Path,
     max_seconds: Option<f64>,
     torch_threads: i32,
+    step_threads: u8,
     stop: &StopSignal,
 ) -> Result<DrivingRun> {
     let resumed: Resumed<DrivingState> = Checkpoints::of(out).load()?;
@@ -303,6 +310,7 @@ pub fn resume_driving(
     args.out = out.to_path_buf();
     args.max_seconds = max_seconds;
     args.torch_threads = torch_threads;
+    args.step_threads = step_threads;
     run_driving(&args, Some(resumed), stop)
 }
 
@@ -316,7 +324,13 @@ pub fn cli_main() -> Result<()> {
         .any(|a| a == "--resume" || a.starts_with("--resume="))
     {
         let r = ResumeArgs::parse_from(&argv);
-        resume_driving(&r.resume, r.max_seconds, r.torch_threads, &stop)?
+        resume_driving(
+            &r.resume,
+            r.max_seconds,
+            r.torch_threads,
+            r.step_threads,
+            &stop,
+        )?
     } else {
         train_driving(&DrivingArgs::parse_from(&argv), &stop)?
     };
@@ -568,6 +582,7 @@ fn run_driving(
             };
         }
     }
+    agent.set_step_threads(usize::from(args.step_threads))?;
     let checkpoint = |agent: &DqnAgent,
                       state: &mut DrivingState,
                       best: &Option<BestNetwork>,

@@ -296,6 +296,12 @@ pub struct SelectionArgs {
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
+    /// Threads of each gradient step on the CPU, 1 or 2 (`DqnAgent::set_step_threads`):
+    /// with 2 the independent forward passes and products of a step run on two threads.
+    /// The same results as 1; worth it when a core is otherwise idle.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    #[serde(default = "one_u8")]
+    pub step_threads: u8,
     /// Output directory (refused if it exists and is not empty, unless --force).
     #[arg(long, default_value = "runs/selection")]
     pub out: PathBuf,
@@ -323,6 +329,10 @@ pub struct SelectionArgs {
 
 // Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
 // arguments lack them.
+pub(crate) fn one_u8() -> u8 {
+    1
+}
+
 pub(crate) fn one() -> usize {
     1
 }
@@ -350,6 +360,9 @@ pub(crate) struct ResumeArgs {
     /// libtorch intra-op threads.
     #[arg(long, default_value_t = 1)]
     pub(crate) torch_threads: i32,
+    /// Threads of each gradient step (1 or 2; the same results).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub(crate) step_threads: u8,
 }
 
 fn default_eval_keep_min_success() -> f64 {
@@ -756,6 +769,7 @@ pub fn resume_selection(
     out: &Path,
     max_seconds: Option<f64>,
     torch_threads: i32,
+    step_threads: u8,
     stop: &StopSignal,
 ) -> anyhow::Result<SelectionRun> {
     let ckpts = Checkpoints::of(out);
@@ -764,6 +778,7 @@ pub fn resume_selection(
     args.out = out.to_path_buf();
     args.max_seconds = max_seconds;
     args.torch_threads = torch_threads;
+    args.step_threads = step_threads;
     let driver = load_driver(&args)?;
     run_selection(&args, driver, Some(resumed), stop)
 }
@@ -1078,6 +1093,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     let wall = |start: &Instant| wall_before + start.elapsed().as_secs_f64();
     let mut actions = vec![0usize; cfg.herders];
     // Saves the checkpoint of the state after `state.episodes_done` episodes.
+    agent.set_step_threads(usize::from(args.step_threads))?;
     let checkpoint = |agent: &DqnAgent,
                       state: &mut SelectionState,
                       best: &Option<BestNetwork>,
@@ -1500,7 +1516,13 @@ pub fn cli_main(preset: &[&str]) -> anyhow::Result<()> {
     {
         // The run's own flags come from its checkpoint; the preset is not applied again.
         let r = ResumeArgs::parse_from(program.iter().chain(&user));
-        let run = resume_selection(&r.resume, r.max_seconds, r.torch_threads, &stop)?;
+        let run = resume_selection(
+            &r.resume,
+            r.max_seconds,
+            r.torch_threads,
+            r.step_threads,
+            &stop,
+        )?;
         println!(
             "resumed {}: {} episodes in all, {} decisions, {:.1} s; wrote {:?}",
             r.resume.display(),

@@ -1099,7 +1099,7 @@ fn run_stage(
     let r = match &stage.task {
         Task::Driving(args) => {
             let run = if resumable {
-                resume_driving(&dir, None, args.torch_threads, stop)?
+                resume_driving(&dir, None, args.torch_threads, args.step_threads, stop)?
             } else {
                 let mut a = (**args).clone();
                 a.force = resume; // a stage killed before its first checkpoint starts again
@@ -1118,7 +1118,7 @@ fn run_stage(
         }
         Task::Selection(args) => {
             let run = if resumable {
-                resume_selection(&dir, None, args.torch_threads, stop)?
+                resume_selection(&dir, None, args.torch_threads, args.step_threads, stop)?
             } else {
                 let mut a = (**args).clone();
                 a.force = resume;

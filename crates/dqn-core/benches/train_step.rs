@@ -6,7 +6,8 @@
 //! `DQN_BENCH_CLOCK=cpu` measures the benchmark thread's CPU time
 //! (`CLOCK_THREAD_CPUTIME_ID`, Linux) instead of wall time, which is robust against other
 //! processes competing for the cores (with one libtorch thread all work runs on the calling
-//! thread). `DQN_BENCH_FTZ=1` turns on `flush_denormals`.
+//! thread; the two-step-thread group, `set_step_threads(2)`, runs in wall-clock mode only).
+//! `DQN_BENCH_FTZ=1` turns on `flush_denormals`.
 //! Compare with `benches/train_step_pytorch.py` (same step in PyTorch, same two clocks).
 //!
 //! ```text
@@ -72,6 +73,28 @@ fn bench_train_step<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
     ] {
         let mut a = agent(obs, &hidden, act, batch);
         // warm-up so that allocator caches and oneDNN primitives are primed
+        for _ in 0..50 {
+            a.train_step().expect("step");
+        }
+        g.bench_function(BenchmarkId::from_parameter(name), |b| {
+            b.iter(|| black_box(a.train_step().expect("step")))
+        });
+    }
+    g.finish();
+}
+
+/// The same steps with [`DqnAgent::set_step_threads`]`(2)` (same bits, a helper thread);
+/// wall clock only, since the work is split over two threads. Compare with
+/// `train_step_threads1` of the same run.
+fn bench_train_step_two_step_threads(c: &mut Criterion) {
+    tch::set_num_threads(threads());
+    let mut g = c.benchmark_group(format!("train_step_threads{}_step_threads2", threads()));
+    for (name, obs, hidden, act, batch) in [
+        ("6-128-64-25_b64", 6, vec![128, 64], 25, 64),
+        ("12-512-256-5_b32", 12, vec![512, 256], 5, 32),
+    ] {
+        let mut a = agent(obs, &hidden, act, batch);
+        a.set_step_threads(2).expect("helper thread");
         for _ in 0..50 {
             a.train_step().expect("step");
         }
@@ -188,6 +211,7 @@ fn main() {
     } else {
         let mut c = Criterion::default().configure_from_args();
         bench_train_step(&mut c, "");
+        bench_train_step_two_step_threads(&mut c);
         bench_forward(&mut c, "");
         c.final_summary();
     }

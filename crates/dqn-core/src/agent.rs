@@ -5,7 +5,8 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Reduction, Tensor};
 
 use crate::cpu_step::{CpuStep, transpose};
-use crate::network::{FlatOptimizer, QNet};
+use crate::fork_join::Helper;
+use crate::network::{FlatOptimizer, QNet, cpu_slice, cpu_slice_mut};
 use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::{DqnConfig, DqnError, ExplorationClock, LossKind, ReplaySampling, TargetUpdateUnit};
 
@@ -70,6 +71,11 @@ pub struct DqnAgent {
     next_obs_t: Vec<f32>,
     /// The allocation-free CPU step's buffers, made at the first gradient step.
     cpu_step: Option<CpuStep>,
+    /// Input and layer outputs of [`act`](Self::act)'s forward pass on the CPU, made at its
+    /// first greedy action.
+    act_buffers: Option<(Tensor, Vec<Tensor>)>,
+    /// The CPU step's second thread ([`set_step_threads`](Self::set_step_threads)).
+    step_helper: Option<Helper>,
     /// Take the tensor path on the CPU too (the reference the CPU step is tested against).
     #[cfg(test)]
     tensor_path: bool,
@@ -82,14 +88,14 @@ pub struct DqnAgent {
 }
 
 /// Sets x86 FTZ/DAZ for its lifetime when asked, restoring MXCSR on drop.
-struct DenormalGuard {
+pub(crate) struct DenormalGuard {
     #[cfg(target_arch = "x86_64")]
     prev: Option<u32>,
 }
 
 impl DenormalGuard {
     #[allow(deprecated, unused_unsafe)]
-    fn new(enable: bool) -> Self {
+    pub(crate) fn new(enable: bool) -> Self {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
@@ -184,6 +190,8 @@ impl DqnAgent {
             obs_t: Vec::new(),
             next_obs_t: Vec::new(),
             cpu_step: None,
+            step_helper: None,
+            act_buffers: None,
             #[cfg(test)]
             tensor_path: false,
             num_steps: 0,
@@ -269,6 +277,55 @@ impl DqnAgent {
         self.epsilon
     }
 
+    /// Runs each CPU gradient step on `threads` threads (1, the default, or 2): with 2 a
+    /// helper thread runs the target network's forward pass beside the online network's, and
+    /// each layer's weight gradient beside the gradient it passes down. Every kernel still
+    /// runs single-threaded on the same data, so training gives **the same bits** as on one
+    /// thread; only the wall time changes (for the 6-128-64-25 network at batch 64 about 0.6×
+    /// a step, see `PERFORMANCE.md`). Worth it when a core is otherwise idle; the helper spins
+    /// for a few tens of µs after each step and then parks, so it takes no core while the
+    /// caller does something else. Devices other than the CPU ignore it.
+    ///
+    /// Errors: `threads` other than 1 or 2 ([`DqnError::InvalidConfig`] naming
+    /// `step_threads`), or the thread cannot be started ([`DqnError::Io`]).
+    ///
+    /// ```
+    /// use dqn_core::{DqnAgent, DqnConfig};
+    /// let cfg = DqnConfig { hidden_sizes: vec![8], ..DqnConfig::default() };
+    /// let mut agent = DqnAgent::new(2, 3, cfg).unwrap();
+    /// agent.set_step_threads(2).unwrap();
+    /// assert_eq!(agent.step_threads(), 2);
+    /// assert!(agent.set_step_threads(3).is_err());
+    /// ```
+    pub fn set_step_threads(&mut self, threads: usize) -> Result<(), DqnError> {
+        match threads {
+            1 => self.step_helper = None,
+            2 => {
+                if self.step_helper.is_none() {
+                    let h = Helper::new(self.config.flush_denormals).map_err(|source| {
+                        DqnError::Io {
+                            path: "<thread dqn-step>".into(),
+                            source,
+                        }
+                    })?;
+                    self.step_helper = Some(h);
+                }
+            }
+            n => {
+                return Err(DqnError::config(
+                    "step_threads",
+                    format!("must be 1 or 2, got {n}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Threads per CPU gradient step ([`set_step_threads`](Self::set_step_threads)).
+    pub fn step_threads(&self) -> usize {
+        if self.step_helper.is_some() { 2 } else { 1 }
+    }
+
     /// Loss of the most recent gradient step.
     pub fn last_loss(&self) -> Option<f32> {
         self.last_loss
@@ -347,9 +404,32 @@ impl DqnAgent {
         let u: f64 = self.rng.random();
         if u < self.epsilon {
             Ok(self.rng.random_range(0..self.n_actions))
+        } else if self.device == Device::Cpu {
+            Ok(argmax_first(self.q_values_preallocated(obs)?))
         } else {
             self.greedy_action(obs)
         }
+    }
+
+    /// [`q_values`](Self::q_values) on the CPU into buffers made once: the same kernels and
+    /// bits without the five allocations per call (checked by `act`'s caller).
+    fn q_values_preallocated(&mut self, obs: &[f32]) -> Result<&[f32], DqnError> {
+        let _g = DenormalGuard::new(self.config.flush_denormals);
+        let _ng = tch::no_grad_guard();
+        if self.act_buffers.is_none() {
+            let zeros = |n: usize| Tensor::f_zeros([1, n as i64], (Kind::Float, Device::Cpu));
+            let outs = self.online.shape()[1..]
+                .iter()
+                .map(|&n| zeros(n))
+                .collect::<Result<Vec<_>, _>>()?;
+            self.act_buffers = Some((zeros(self.obs_dim)?, outs));
+        }
+        let (x, outs) = self.act_buffers.as_mut().expect("made above");
+        // SAFETY: `x` and `outs` are this agent's own contiguous f32 CPU tensors of the
+        // shapes made above (the `_out` kernel keeps them); no other slice of them is alive.
+        unsafe { cpu_slice_mut(x) }.copy_from_slice(obs);
+        self.online.forward_rows_into(x, outs)?;
+        Ok(unsafe { cpu_slice(outs.last().expect("a layer")) })
     }
 
     /// Stores a transition in the replay buffer only (no step counting, no training).
@@ -442,15 +522,19 @@ impl DqnAgent {
                 &self.target,
                 &self.batch,
                 &self.discount,
-                self.config.double_dqn,
-                self.config.loss,
+                &self.config,
+                self.step_helper.as_ref(),
             )?;
             (loss, self.online.grad_flat()?.shallow_clone())
         } else {
             self.tensor_step()?
         };
-        self.optim
-            .step(self.online.params(), &grad, self.config.max_grad_norm)?;
+        self.optim.step(
+            self.online.params(),
+            &grad,
+            self.config.max_grad_norm,
+            self.step_helper.as_ref(),
+        )?;
         self.num_updates += 1;
         self.last_loss = Some(loss_v);
         if self.config.exploration_clock == ExplorationClock::GradientSteps {
@@ -558,9 +642,10 @@ mod tests {
     use super::*;
     use crate::{ActivationKind, Exploration, OptimizerKind};
 
-    /// Trains two agents of one seed on one transition stream, one on the CPU step and one
-    /// on the tensor path, and returns both online parameter vectors and both loss series.
-    fn both_paths(cfg: DqnConfig, obs_dim: usize, n_actions: usize) -> [(Vec<f32>, Vec<f32>); 2] {
+    /// Trains three agents of one seed on one transition stream: the CPU step on one thread,
+    /// the tensor path, and the CPU step on two threads; returns their online parameter
+    /// vectors and loss series in that order.
+    fn three_paths(cfg: DqnConfig, obs_dim: usize, n_actions: usize) -> [(Vec<f32>, Vec<f32>); 3] {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let stream: Vec<Transition> = (0..600)
             .map(|_| Transition {
@@ -572,9 +657,10 @@ mod tests {
                 truncated: false,
             })
             .collect();
-        [false, true].map(|tensor_path| {
+        [(false, 1), (true, 1), (false, 2)].map(|(tensor_path, threads)| {
             let mut agent = DqnAgent::new(obs_dim, n_actions, cfg.clone()).unwrap();
             agent.tensor_path = tensor_path;
+            agent.set_step_threads(threads).unwrap();
             let mut losses = Vec::new();
             for t in &stream {
                 agent.observe(t.clone()).unwrap();
@@ -585,7 +671,51 @@ mod tests {
     }
 
     #[test]
-    fn cpu_step_is_bit_identical_to_the_tensor_step() {
+    fn act_gives_the_q_values_bits_of_the_allocating_forward_pass() {
+        for activation in [ActivationKind::Relu, ActivationKind::Tanh] {
+            let cfg = DqnConfig {
+                batch_size: 16,
+                learning_starts: 16,
+                hidden_sizes: vec![32, 16],
+                learning_rate: 1e-2,
+                activation,
+                exploration: Exploration::Constant { epsilon: 0.0 },
+                seed: 5,
+                ..DqnConfig::default()
+            };
+            let mut agent = DqnAgent::new(6, 5, cfg).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            let mut obs = || -> Vec<f32> { (0..6).map(|_| rng.random_range(-3.0..3.0)).collect() };
+            for _ in 0..300 {
+                let (o, n) = (obs(), obs());
+                let action = agent.act(&o).unwrap();
+                agent
+                    .observe(Transition {
+                        obs: o,
+                        action,
+                        reward: 1.0,
+                        next_obs: n,
+                        terminated: false,
+                        truncated: false,
+                    })
+                    .unwrap();
+            }
+            for _ in 0..1000 {
+                let o = obs();
+                let reference = agent.q_values(&o).unwrap();
+                let fast = agent.q_values_preallocated(&o).unwrap().to_vec();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert!(
+                    bits(&fast) == bits(&reference),
+                    "{activation:?}: {fast:?} {reference:?}"
+                );
+                assert_eq!(agent.act(&o).unwrap(), agent.greedy_action(&o).unwrap());
+            }
+        }
+    }
+
+    #[test]
+    fn cpu_step_is_bit_identical_to_the_tensor_step_on_one_and_two_threads() {
         let mut cases = 0;
         for batch_size in [64, 32, 50] {
             for loss in [LossKind::Huber, LossKind::Mse] {
@@ -607,10 +737,19 @@ mod tests {
                             activation,
                             optimizer,
                             seed: 3,
+                            // MXCSR is per thread: the helper must set it too.
+                            flush_denormals: batch_size == 50,
                             ..DqnConfig::default()
                         };
-                        let [(fast, fast_loss), (reference, ref_loss)] = both_paths(cfg, 6, 5);
+                        let [(fast, fast_loss), (reference, ref_loss), (two, two_loss)] =
+                            three_paths(cfg, 6, 5);
                         let what = format!("{batch_size} {loss:?} {double_dqn} {activation:?}");
+                        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert!(bits(&two) == bits(&fast), "{what}: two threads differ");
+                        assert!(
+                            bits(&two_loss) == bits(&fast_loss),
+                            "{what}: two threads' losses"
+                        );
                         assert_eq!(fast.len(), reference.len());
                         let differ = fast
                             .iter()

@@ -9,15 +9,16 @@
 //! before), and does the element-wise rest (TD targets, the loss and its derivative, gather and
 //! scatter of the chosen actions, the ReLU derivative) in plain Rust with the same IEEE
 //! operations in the same order. The step gives the same bits as the tensor path it replaces
-//! (unit test `cpu_step_is_bit_identical_to_the_tensor_step`: 24 configurations, every
+//! (unit test `cpu_step_is_bit_identical_to_the_tensor_step_on_one_and_two_threads`: 24 configurations, every
 //! parameter after 600 steps); only the reported loss is summed in f64 here, so it can differ
 //! from libtorch's f32 mean in its last digits. It feeds nothing back into training.
 
 use tch::{Device, Kind, Tensor};
 
+use crate::fork_join::{AssertSend, Helper};
 use crate::network::{QNet, cpu_slice, cpu_slice_mut};
 use crate::replay::Batch;
-use crate::{DqnError, LossKind};
+use crate::{DqnConfig, DqnError, LossKind};
 
 /// Preallocated tensors and buffers for one network shape and batch size.
 #[derive(Debug)]
@@ -95,16 +96,19 @@ impl CpuStep {
 
     /// One step's forward and backward pass on `batch`: writes the gradient of the mean loss
     /// into `online`'s flat gradient buffer and returns the loss. `discount[j]` is
-    /// `γ (1 − terminated_j)`.
+    /// `γ (1 − terminated_j)`; `config` gives the loss and Double DQN. With a `helper` the
+    /// independent forward passes and each layer's two backward products run on two threads
+    /// ([`Helper::join`]), the same kernels on the same data.
     pub(crate) fn run(
         &mut self,
         online: &mut QNet,
         target: &QNet,
         batch: &Batch,
         discount: &[f32],
-        double_dqn: bool,
-        loss: LossKind,
+        config: &DqnConfig,
+        helper: Option<&Helper>,
     ) -> Result<f32, DqnError> {
+        let (double_dqn, loss) = (config.double_dqn, config.loss);
         let bs = self.batch_size;
         let d = online.shape()[0];
         // SAFETY (every `cpu_slice`/`cpu_slice_mut` below): the tensors are this struct's own
@@ -115,11 +119,39 @@ impl CpuStep {
         transpose(&batch.next_obs, bs, d, unsafe {
             cpu_slice_mut(&mut self.next_obs_t)
         });
-        target.forward_into(&self.next_obs_t, &mut self.target_out)?;
-        let last = self.target_out.len() - 1;
-        if double_dqn {
-            online.forward_into(&self.next_obs_t, &mut self.online_next_out)?;
+        // The forward passes are independent: with a helper the target network's runs there
+        // and the online network's one or two here.
+        {
+            let online: &QNet = online;
+            let (next_obs_t, obs_t) = (&self.next_obs_t, &self.obs_t);
+            let (online_next_out, online_out) = (&mut self.online_next_out, &mut self.online_out);
+            let mut online_passes = || -> Result<(), DqnError> {
+                if double_dqn {
+                    online.forward_into(next_obs_t, online_next_out)?;
+                }
+                online.forward_into(obs_t, online_out)
+            };
+            match helper {
+                None => {
+                    target.forward_into(next_obs_t, &mut self.target_out)?;
+                    online_passes()?;
+                }
+                Some(h) => {
+                    // The helper writes `target_out` only; both threads read `next_obs_t`.
+                    let job = AssertSend((target, next_obs_t, &mut self.target_out));
+                    let (a, b) = h.join(
+                        move || {
+                            let (target, x, out) = job.into_inner();
+                            target.forward_into(x, out)
+                        },
+                        online_passes,
+                    );
+                    a?;
+                    b?;
+                }
+            }
         }
+        let last = self.target_out.len() - 1;
         {
             let next_q = unsafe { cpu_slice(&self.target_out[last]) };
             let n_actions = next_q.len() / bs;
@@ -152,7 +184,6 @@ impl CpuStep {
                 self.td[j] = discount[j].mul_add(v, batch.rewards[j]);
             }
         }
-        online.forward_into(&self.obs_t, &mut self.online_out)?;
         let loss_value = {
             let q_all = unsafe { cpu_slice(&self.online_out[last]) };
             let d_out = unsafe { cpu_slice_mut(&mut self.d_out) };
@@ -183,6 +214,7 @@ impl CpuStep {
             &self.inputs_t,
             &self.d_out,
             &mut self.d_hidden,
+            helper,
         )?;
         Ok(loss_value)
     }

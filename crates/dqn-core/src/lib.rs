@@ -52,6 +52,7 @@ pub mod checkpoint;
 mod config;
 mod cpu_step;
 mod error;
+mod fork_join;
 mod network;
 mod replay;
 

@@ -21,6 +21,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor, nn};
 
+use crate::fork_join::{AssertSend, Helper};
 use crate::{ActivationKind, DqnError};
 
 /// Tensors by name: `name → (shape, f32 values)`.
@@ -224,6 +225,32 @@ impl QNet {
         self.run(x, &self.views)
     }
 
+    /// [`forward_nograd`](Self::forward_nograd) of a row-major `[rows, in]` batch into
+    /// preallocated outputs (`outs[l]` is `[rows, out_l]`), without allocating: each layer is
+    /// the `addmm(b, x, Wᵀ)` that `nn.Linear` (`f_linear`) runs for a 2-D input, on the same
+    /// views, so the same kernels and the same bits.
+    pub(crate) fn forward_rows_into(
+        &self,
+        x: &Tensor,
+        outs: &mut [Tensor],
+    ) -> Result<(), DqnError> {
+        let n_layers = self.views.len() / 2;
+        debug_assert_eq!(outs.len(), n_layers);
+        for l in 0..n_layers {
+            let (done, rest) = outs.split_at_mut(l);
+            let input = if l == 0 { x } else { &done[l - 1] };
+            let out = &mut rest[0];
+            let _ = self.views[2 * l + 1].f_addmm_out(out, input, &self.weights_t[l])?;
+            if l + 1 < n_layers {
+                let _ = match self.activation {
+                    ActivationKind::Relu => out.f_relu_()?,
+                    ActivationKind::Tanh => out.f_tanh_()?,
+                };
+            }
+        }
+        Ok(())
+    }
+
     /// Forward pass in feature-major layout: `x_t` is `[in, batch]` (one column per
     /// observation), the result `[out, batch]`. Each layer is `addmm(b, W, h)` with the weight
     /// in its natural `[out, in]` layout, which MKL runs markedly faster than the row-major
@@ -325,20 +352,29 @@ impl QNet {
         inputs_t: &[Tensor],
         d_out_t: &Tensor,
         d_hidden: &mut [Tensor],
+        helper: Option<&Helper>,
     ) -> Result<&Tensor, DqnError> {
         let (flat, gviews) = self.grad.as_mut().ok_or_else(|| frozen("backward"))?;
         let n_layers = self.views.len() / 2;
+        let (activation, weights_t) = (self.activation, &self.weights_t);
         for l in (0..n_layers).rev() {
             // `d_hidden[l]` is the gradient at layer `l`'s output, below the last layer.
             let (below, here) = d_hidden.split_at_mut(l);
             let dz = if l + 1 == n_layers { d_out_t } else { &here[0] };
-            let _ = dz.f_mm_out(&gviews[2 * l], &inputs_t[l])?;
-            let _ =
-                dz.f_sum_intlist_out(&gviews[2 * l + 1], [1i64].as_slice(), false, Kind::Float)?;
-            if l > 0 {
-                let dh = &mut below[l - 1];
-                let _ = self.weights_t[l].f_mm_out(dh, dz)?;
-                match self.activation {
+            let (g_w, g_b, input_t) = (&gviews[2 * l], &gviews[2 * l + 1], &inputs_t[l]);
+            let layer_grad = move |dz: &Tensor| -> Result<(), DqnError> {
+                let _ = dz.f_mm_out(g_w, input_t)?;
+                let _ = dz.f_sum_intlist_out(g_b, [1i64].as_slice(), false, Kind::Float)?;
+                Ok(())
+            };
+            if l == 0 {
+                layer_grad(dz)?;
+                continue;
+            }
+            let dh = &mut below[l - 1];
+            let mut pass_down = || -> Result<(), DqnError> {
+                let _ = weights_t[l].f_mm_out(dh, dz)?;
+                match activation {
                     ActivationKind::Relu => {
                         // SAFETY: `dh` and `outs[l - 1]` are distinct contiguous f32 CPU
                         // tensors of the same `[in_l, batch]` shape (checked by the caller,
@@ -353,6 +389,27 @@ impl QNet {
                         let dy = dh.shallow_clone();
                         let _ = Tensor::f_tanh_backward_grad_input(dh, &dy, &outs[l - 1])?;
                     }
+                }
+                Ok(())
+            };
+            match helper {
+                None => {
+                    layer_grad(dz)?;
+                    pass_down()?;
+                }
+                Some(h) => {
+                    // The helper writes this layer's slices of the flat gradient, this thread
+                    // `dh`; both read `dz`.
+                    let job = AssertSend((layer_grad, dz));
+                    let (a, b) = h.join(
+                        move || {
+                            let (layer_grad, dz) = job.into_inner();
+                            layer_grad(dz)
+                        },
+                        pass_down,
+                    );
+                    a?;
+                    b?;
                 }
             }
         }
@@ -551,6 +608,7 @@ impl FlatOptimizer {
         params: &Tensor,
         grad: &Tensor,
         max_norm: Option<f64>,
+        helper: Option<&Helper>,
     ) -> Result<(), DqnError> {
         self.step += 1;
         let cpu_ok = params.device() == Device::Cpu
@@ -564,16 +622,25 @@ impl FlatOptimizer {
             && grad.numel() == params.numel()
             && self.v.numel() == params.numel();
         if cpu_ok {
-            self.step_cpu(params, grad, max_norm);
+            self.step_cpu(params, grad, max_norm, helper);
             Ok(())
         } else {
             tch::no_grad(|| self.step_tensor(params, grad, max_norm))
         }
     }
 
-    /// Fused single-pass update on host memory.
-    fn step_cpu(&mut self, params: &Tensor, grad: &Tensor, max_norm: Option<f64>) {
+    /// Fused single-pass update on host memory; with a helper and at least
+    /// [`SPLIT_UPDATE_MIN_PARAMS`] parameters, the second half of them is updated there
+    /// (element-wise, so the same bits).
+    fn step_cpu(
+        &mut self,
+        params: &Tensor,
+        grad: &Tensor,
+        max_norm: Option<f64>,
+        helper: Option<&Helper>,
+    ) {
         let n = params.numel();
+        let helper = helper.filter(|_| n >= SPLIT_UPDATE_MIN_PARAMS);
         // SAFETY: `step` checked that all tensors are contiguous f32 CPU tensors of `n`
         // elements (m may be empty for RMSprop, checked below). `params`, `grad`, `m` and `v`
         // are four distinct allocations owned by the agent (the parameter buffer, the
@@ -608,7 +675,21 @@ impl FlatOptimizer {
                     inv_bc2_sqrt: (1.0 / bc2.sqrt()) as f32,
                     eps: ADAM_EPS as f32,
                 };
-                adam_dispatch(p, g, m, v, &c);
+                match helper {
+                    None => adam_dispatch(p, g, m, v, &c),
+                    Some(h) => {
+                        let half = n / 2;
+                        let (p0, p1) = p.split_at_mut(half);
+                        let (g0, g1) = g.split_at(half);
+                        let (m0, m1) = m.split_at_mut(half);
+                        let (v0, v1) = v.split_at_mut(half);
+                        let c = &c;
+                        h.join(
+                            move || adam_dispatch(p0, g0, m0, v0, c),
+                            || adam_dispatch(p1, g1, m1, v1, c),
+                        );
+                    }
+                }
             }
             crate::OptimizerKind::RmsProp => {
                 let c = RmsConsts {
@@ -617,7 +698,20 @@ impl FlatOptimizer {
                     lr: self.lr as f32,
                     eps: RMS_EPS as f32,
                 };
-                rms_dispatch(p, g, v, &c);
+                match helper {
+                    None => rms_dispatch(p, g, v, &c),
+                    Some(h) => {
+                        let half = n / 2;
+                        let (p0, p1) = p.split_at_mut(half);
+                        let (g0, g1) = g.split_at(half);
+                        let (v0, v1) = v.split_at_mut(half);
+                        let c = &c;
+                        h.join(
+                            move || rms_dispatch(p1, g1, v1, c),
+                            || rms_dispatch(p0, g0, v0, c),
+                        );
+                    }
+                }
             }
         }
     }
@@ -678,6 +772,13 @@ impl FlatOptimizer {
         Ok(())
     }
 }
+
+/// Below this many parameters the optimiser's update stays on one thread even with a
+/// helper: for the 6-128-64-25 network (10,049 parameters) splitting it made the two-thread
+/// step slower (78 µs against 70 µs a step, the halves' cache lines then move between the
+/// cores every step), for 12-512-256-5 (139,013) faster (342 against 354 µs; criterion
+/// bench `train_step`, session 33).
+pub(crate) const SPLIT_UPDATE_MIN_PARAMS: usize = 1 << 16;
 
 struct AdamConsts {
     scale: f32,
@@ -840,17 +941,30 @@ mod tests {
     #[test]
     fn fused_cpu_adam_matches_tensor_path() {
         for kind in [crate::OptimizerKind::Adam, crate::OptimizerKind::RmsProp] {
-            let n = 1003;
+            // Long enough for the fused update to split over two threads with a helper (an
+            // odd length: unequal halves).
+            let n = SPLIT_UPDATE_MIN_PARAMS as i64 + 3;
             let p0 = Tensor::randn([n], (Kind::Float, Device::Cpu));
-            let (pa, pb) = (p0.copy(), p0.copy());
+            let (pa, pb, pc) = (p0.copy(), p0.copy(), p0.copy());
             let mut oa = FlatOptimizer::new(kind, 1e-2, n as usize, Device::Cpu).unwrap();
             let mut ob = FlatOptimizer::new(kind, 1e-2, n as usize, Device::Cpu).unwrap();
+            let mut oc = FlatOptimizer::new(kind, 1e-2, n as usize, Device::Cpu).unwrap();
+            let helper = Helper::new(false).unwrap();
             for _ in 0..5 {
                 let g = Tensor::randn([n], (Kind::Float, Device::Cpu)) * 3.0;
-                oa.step(&pa, &g, Some(1.0)).unwrap();
+                oa.step(&pa, &g, Some(1.0), None).unwrap();
                 ob.step += 1;
                 ob.step_tensor(&pb, &g, Some(1.0)).unwrap();
+                oc.step(&pc, &g, Some(1.0), Some(&helper)).unwrap();
             }
+            let bits = |t: &Tensor| {
+                Vec::<f32>::try_from(t)
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert!(bits(&pa) == bits(&pc), "{kind:?}: two threads differ");
             let err = (&pa - &pb).abs().max().double_value(&[]);
             assert!(err < 1e-5, "{kind:?}: {err}");
             let moved = (&pa - &p0).abs().max().double_value(&[]);
