@@ -233,8 +233,8 @@ pub fn shipped_with(
             .collect()
     };
     let mut stages = vec![
-        // Driving (nothing runs beside this chain, so its greedy evaluations take both cores:
-        // the same results as one): stage 1 from random initialisation, stage 2 on a wider
+        // Driving (nothing runs beside this chain, so its greedy evaluations and its gradient
+        // steps take both cores: the same results as one): stage 1 from random initialisation, stage 2 on a wider
         // domain, a refinement that keeps a network every 10 episodes, two means of its
         // checkpoints (episodes 100-300 and 150-300), and of those the one with fewer failures in 10,000
         // 1h1t episodes: far fewer failures, on two training trajectories, than the earlier
@@ -245,7 +245,7 @@ pub fn shipped_with(
             "train_driving",
             driving_trainer(
                 format!(
-                    "--seed 0 --episodes {} --buffer-size 100000 --eval-threads 2",
+                    "--seed 0 --episodes {} --buffer-size 100000 --eval-threads 2 --step-threads 2",
                     n(4000, 4)
                 ),
                 shrink_driving,
@@ -260,7 +260,7 @@ pub fn shipped_with(
                 format!(
                     "--seed 0 --init {} --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 \
                      --buffer-size 100000 --eval-episodes 300 --eval-p2p-episodes {} --eval-threads 2 \
-                     --episodes {}",
+                     --step-threads 2 --episodes {}",
                     p("driving-1", "driving.safetensors"),
                     n(100, 1),
                     n(600, 4)
@@ -278,7 +278,7 @@ pub fn shipped_with(
                     "--seed 0 --init {} --exploration-rate 0.03 --learning-rate 5e-5 \
                      --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
                      --eval-episodes 1000 --eval-every 10 --save-every-eval --eval-threads 2 \
-                     --episodes {}",
+                     --step-threads 2 --episodes {}",
                     p("driving-2", "driving.safetensors"),
                     refine_episodes
                 ),
@@ -900,7 +900,7 @@ pub fn paper_with(
                 driving_trainer(
                     format!(
                         "--seed 0 {authors} {copy_driving}{departures} --eval-every {eval_every} \
-                         --episodes {}",
+                         --step-threads 2 --episodes {}",
                         n(2000, 4)
                     ),
                     shrink_driving,
