@@ -876,6 +876,12 @@ fn run_driving(
     )?;
     let mut all = vec![result];
     all.extend(files);
+    if args.step_threads == 2 {
+        let (two, steps) = agent.two_thread_steps();
+        eprintln!(
+            "--step-threads 2: {two} of this invocation's {steps} gradient steps ran on two threads"
+        );
+    }
     Ok(DrivingRun {
         episodes: episodes_run,
         early_stop_episode: stopped_at,

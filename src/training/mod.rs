@@ -1420,6 +1420,12 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         args.ship_to.as_deref(),
     )?;
     files.insert(0, result);
+    if args.step_threads == 2 {
+        let (two, steps) = agent.two_thread_steps();
+        eprintln!(
+            "--step-threads 2: {two} of this invocation's {steps} gradient steps ran on two threads"
+        );
+    }
     Ok(SelectionRun {
         episodes,
         wall_s,

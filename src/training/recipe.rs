@@ -87,10 +87,15 @@ fn stage(
         }
         "train_selection" | "train_cooperative" => {
             if program == "train_cooperative" {
-                argv.splice(
-                    1..1,
-                    ["--herders", "2", "--name", "cooperative"].map(String::from),
-                );
+                // The `train_cooperative` binary's defaults, unless the recipe gives its own.
+                let has = |flag: &str| argv.iter().any(|a| a == flag);
+                let mut defaults = Vec::new();
+                for (flag, value) in [("--herders", "2"), ("--name", "cooperative")] {
+                    if !has(flag) {
+                        defaults.extend([flag.to_string(), value.to_string()]);
+                    }
+                }
+                argv.splice(1..1, defaults);
             }
             argv.extend(["--out".into(), dir.display().to_string()]);
             let args = SelectionArgs::try_parse_from(&argv)?;
@@ -678,6 +683,7 @@ fn exploration_decay(name: &str, d: f64) -> anyhow::Result<f64> {
 /// let decision = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Decision))?;
 /// let transition = recipe::paper_with(out, Size::Full, &Passthrough::default(), &per(GradientStepPer::Transition))?;
 /// assert!(decision[2].command.contains("--herders 2 ") && decision[2].command.contains("--train-freq 2 "));
+/// assert_eq!(decision[2].command.matches("--herders").count(), 1);
 /// assert!(!transition[2].command.contains("--train-freq"));
 /// // With one herder a decision is one transition: the 1h5t stage is the same.
 /// assert_eq!(decision[1].command, transition[1].command);

@@ -35,12 +35,22 @@ fn flush_denormals() -> bool {
 /// An agent with a pre-filled buffer; config mirrors the Python script (SB3 defaults: Huber
 /// loss, Adam lr 1e-4, grad-norm clip 10, no Double DQN).
 fn agent(obs_dim: usize, hidden: &[usize], n_actions: usize, batch: usize) -> DqnAgent {
+    agent_eps(obs_dim, hidden, n_actions, batch, 0.1)
+}
+
+fn agent_eps(
+    obs_dim: usize,
+    hidden: &[usize],
+    n_actions: usize,
+    batch: usize,
+    epsilon: f64,
+) -> DqnAgent {
     let cfg = DqnConfig {
         buffer_size: 10_000,
         learning_starts: batch,
         batch_size: batch,
         hidden_sizes: hidden.to_vec(),
-        exploration: Exploration::Constant { epsilon: 0.1 },
+        exploration: Exploration::Constant { epsilon },
         flush_denormals: flush_denormals(),
         seed: 0,
         ..DqnConfig::default()
@@ -116,6 +126,11 @@ fn bench_forward<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
         let x: Vec<f32> = (0..obs).map(|i| (i as f32 * 0.37).sin()).collect();
         g.bench_function(BenchmarkId::new("tch_greedy_action", name), |b| {
             b.iter(|| black_box(a.greedy_action(black_box(&x)).expect("fwd")))
+        });
+        // `act` with ε = 0: the same greedy forward pass into tensors made once.
+        let mut greedy = agent_eps(obs, &hidden, act, 32, 0.0);
+        g.bench_function(BenchmarkId::new("tch_act_eps0", name), |b| {
+            b.iter(|| black_box(greedy.act(black_box(&x)).expect("act")))
         });
         let plain = a.to_plain_mlp().expect("export");
         let mut scratch = dqn_core::plain_mlp::Scratch::default();

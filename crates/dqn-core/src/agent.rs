@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Reduction, Tensor};
 
 use crate::cpu_step::{CpuStep, transpose};
-use crate::fork_join::Helper;
+use crate::fork_join::{Chooser, Helper};
 use crate::network::{FlatOptimizer, QNet, cpu_slice, cpu_slice_mut};
 use crate::replay::{Batch, ReplayBuffer, Transition};
 use crate::{DqnConfig, DqnError, ExplorationClock, LossKind, ReplaySampling, TargetUpdateUnit};
@@ -76,6 +76,8 @@ pub struct DqnAgent {
     act_buffers: Option<(Tensor, Vec<Tensor>)>,
     /// The CPU step's second thread ([`set_step_threads`](Self::set_step_threads)).
     step_helper: Option<Helper>,
+    /// Whether each step uses the helper (the faster way, re-measured every few thousand).
+    step_chooser: Chooser,
     /// Take the tensor path on the CPU too (the reference the CPU step is tested against).
     #[cfg(test)]
     tensor_path: bool,
@@ -191,6 +193,7 @@ impl DqnAgent {
             next_obs_t: Vec::new(),
             cpu_step: None,
             step_helper: None,
+            step_chooser: Chooser::default(),
             act_buffers: None,
             #[cfg(test)]
             tensor_path: false,
@@ -277,14 +280,17 @@ impl DqnAgent {
         self.epsilon
     }
 
-    /// Runs each CPU gradient step on `threads` threads (1, the default, or 2): with 2 a
+    /// Runs CPU gradient steps on up to `threads` threads (1, the default, or 2): with 2 a
     /// helper thread runs the target network's forward pass beside the online network's, and
     /// each layer's weight gradient beside the gradient it passes down. Every kernel still
     /// runs single-threaded on the same data, so training gives **the same bits** as on one
-    /// thread; only the wall time changes (for the 6-128-64-25 network at batch 64 about 0.6×
-    /// a step, see `PERFORMANCE.md`). Worth it when a core is otherwise idle; the helper spins
-    /// for a few tens of µs after each step and then parks, so it takes no core while the
-    /// caller does something else. Devices other than the CPU ignore it.
+    /// thread; only the wall time changes. Two threads are not always faster (on this
+    /// project's virtual machines they were slower for minutes at a time), so every 4096
+    /// steps the agent times 64 steps each way and runs the rest the faster way
+    /// ([`two_thread_steps`](Self::two_thread_steps) says how often that was two). Worth it
+    /// when a core is otherwise idle; the helper spins for about half a millisecond after its
+    /// last job and then parks, so it takes no core while the caller does something else.
+    /// Devices other than the CPU ignore it.
     ///
     /// Errors: `threads` other than 1 or 2 ([`DqnError::InvalidConfig`] naming
     /// `step_threads`), or the thread cannot be started ([`DqnError::Io`]).
@@ -299,7 +305,10 @@ impl DqnAgent {
     /// ```
     pub fn set_step_threads(&mut self, threads: usize) -> Result<(), DqnError> {
         match threads {
-            1 => self.step_helper = None,
+            1 => {
+                self.step_helper = None;
+                self.step_chooser = Chooser::default();
+            }
             2 => {
                 if self.step_helper.is_none() {
                     let h = Helper::new(self.config.flush_denormals).map_err(|source| {
@@ -309,6 +318,7 @@ impl DqnAgent {
                         }
                     })?;
                     self.step_helper = Some(h);
+                    self.step_chooser = Chooser::default();
                 }
             }
             n => {
@@ -321,9 +331,15 @@ impl DqnAgent {
         Ok(())
     }
 
-    /// Threads per CPU gradient step ([`set_step_threads`](Self::set_step_threads)).
+    /// Threads per CPU gradient step at most ([`set_step_threads`](Self::set_step_threads)).
     pub fn step_threads(&self) -> usize {
         if self.step_helper.is_some() { 2 } else { 1 }
+    }
+
+    /// Of the CPU gradient steps since [`set_step_threads`](Self::set_step_threads)`(2)`, how
+    /// many ran on two threads, and how many in all (`(0, 0)` on one thread).
+    pub fn two_thread_steps(&self) -> (u64, u64) {
+        self.step_chooser.counts()
     }
 
     /// Loss of the most recent gradient step.
@@ -510,6 +526,9 @@ impl DqnAgent {
         let cpu = self.device == Device::Cpu && !self.tensor_path;
         #[cfg(not(test))]
         let cpu = self.device == Device::Cpu;
+        // With a helper, the chooser says whether this step uses it, and times it.
+        let use_helper = cpu && self.step_helper.is_some() && self.step_chooser.pick();
+        let started = (cpu && self.step_helper.is_some()).then(std::time::Instant::now);
         let (loss_v, grad) = if cpu {
             let bs = self.batch.batch_size;
             if self.cpu_step.as_ref().map(CpuStep::batch_size) != Some(bs) {
@@ -523,7 +542,7 @@ impl DqnAgent {
                 &self.batch,
                 &self.discount,
                 &self.config,
-                self.step_helper.as_ref(),
+                self.step_helper.as_ref().filter(|_| use_helper),
             )?;
             (loss, self.online.grad_flat()?.shallow_clone())
         } else {
@@ -533,8 +552,11 @@ impl DqnAgent {
             self.online.params(),
             &grad,
             self.config.max_grad_norm,
-            self.step_helper.as_ref(),
+            self.step_helper.as_ref().filter(|_| use_helper),
         )?;
+        if let Some(t) = started {
+            self.step_chooser.record(t.elapsed().as_secs_f64());
+        }
         self.num_updates += 1;
         self.last_loss = Some(loss_v);
         if self.config.exploration_clock == ExplorationClock::GradientSteps {
@@ -657,6 +679,8 @@ mod tests {
                 truncated: false,
             })
             .collect();
+        // Two threads: the chooser runs steps 64-127 of every 4096 on two threads whichever
+        // way is faster, so ~540 steps here include at least 64 two-thread ones.
         [(false, 1), (true, 1), (false, 2)].map(|(tensor_path, threads)| {
             let mut agent = DqnAgent::new(obs_dim, n_actions, cfg.clone()).unwrap();
             agent.tensor_path = tensor_path;

@@ -212,9 +212,90 @@ impl Drop for Helper {
     }
 }
 
+/// Steps per epoch of [`Chooser`]: each starts with [`PROBE`] steps on one thread and
+/// [`PROBE`] on two, then runs the rest the faster way.
+const EPOCH: u64 = 4096;
+/// Probe steps per way and epoch; the first [`PROBE_WARM_UP`] of each are not timed (the
+/// helper may have parked, and the caches hold the other way's data).
+const PROBE: u64 = 64;
+const PROBE_WARM_UP: u64 = 8;
+
+/// Picks, step by step, whether a gradient step uses the [`Helper`]. Two threads are not
+/// always faster on these machines: in session 33's `train_all` the two-thread driving step
+/// ran in phases of minutes at 82–87 µs and in phases at 134–144 µs a step, where one thread
+/// took 111 µs throughout (`episodes.csv` of the recipe's first stage, binned by 100 episodes;
+/// likely where the host puts the two virtual CPUs). So every [`EPOCH`] steps it times
+/// [`PROBE`] steps each way and runs the rest of the epoch the faster way: at most 64 steps
+/// of 4096 the slower way. Which way a step runs changes no bits.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Chooser {
+    /// Position in the epoch.
+    step: u64,
+    /// Seconds of the timed probe steps, one thread and two.
+    probe_s: [f64; 2],
+    use_helper: bool,
+    /// Steps that ran on two threads, of all recorded.
+    two: u64,
+    all: u64,
+}
+
+impl Chooser {
+    /// Whether the next step uses the helper.
+    pub(crate) fn pick(&self) -> bool {
+        match self.step {
+            s if s < PROBE => false,
+            s if s < 2 * PROBE => true,
+            _ => self.use_helper,
+        }
+    }
+
+    /// Records the step just run the way [`pick`](Self::pick) said, `secs` its wall time.
+    pub(crate) fn record(&mut self, secs: f64) {
+        let s = self.step;
+        self.all += 1;
+        self.two += u64::from(self.pick());
+        if s < 2 * PROBE && s % PROBE >= PROBE_WARM_UP {
+            self.probe_s[(s / PROBE) as usize] += secs;
+        }
+        if s + 1 == 2 * PROBE {
+            self.use_helper = self.probe_s[1] < self.probe_s[0];
+            self.probe_s = [0.0; 2];
+        }
+        self.step = (s + 1) % EPOCH;
+    }
+
+    /// Steps recorded on two threads, and in all.
+    pub(crate) fn counts(&self) -> (u64, u64) {
+        (self.two, self.all)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_chooser_probes_both_ways_each_epoch_and_keeps_the_faster() {
+        for (one, two, faster_is_two) in [(100e-6, 80e-6, true), (100e-6, 140e-6, false)] {
+            let mut c = Chooser::default();
+            let mut ways = Vec::new();
+            for _ in 0..2 * EPOCH {
+                let w = c.pick();
+                ways.push(w);
+                c.record(if w { two } else { one });
+            }
+            for epoch in ways.chunks(EPOCH as usize) {
+                let probe = PROBE as usize;
+                assert!(epoch[..probe].iter().all(|&w| !w));
+                assert!(epoch[probe..2 * probe].iter().all(|&w| w));
+                assert!(epoch[2 * probe..].iter().all(|&w| w == faster_is_two));
+            }
+            let (n2, n) = c.counts();
+            assert_eq!(n, 2 * EPOCH);
+            let expect = 2 * if faster_is_two { EPOCH - PROBE } else { PROBE };
+            assert_eq!(n2, expect);
+        }
+    }
 
     #[test]
     fn join_runs_both_closures_and_returns_their_results() {

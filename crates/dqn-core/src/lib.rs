@@ -44,7 +44,12 @@
 //! target updates are single passes (on the CPU the optimiser is a fused Rust loop). On the CPU
 //! a gradient step also allocates nothing: its intermediates live in tensors made once per
 //! batch size, and its element-wise part runs in Rust, with the same bits as a step built
-//! from one libtorch tensor per intermediate (the path other devices take).
+//! from one libtorch tensor per intermediate (the path other devices take). Where a second
+//! core is idle, [`DqnAgent::set_step_threads`]`(2)` runs the independent parts of each step
+//! (the target network's forward pass beside the online network's, each layer's weight
+//! gradient beside the gradient it passes down) on a helper thread: the same kernels on the
+//! same data, so the same bits, in less wall time. The ε-greedy [`DqnAgent::act`] on the CPU
+//! also runs into tensors made once.
 #![warn(missing_docs)]
 
 mod agent;
