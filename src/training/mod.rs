@@ -297,8 +297,9 @@ pub struct SelectionArgs {
     #[arg(long, default_value_t = 1)]
     pub torch_threads: i32,
     /// Threads of each gradient step on the CPU, 1 or 2 (`DqnAgent::set_step_threads`):
-    /// with 2 the independent forward passes and products of a step run on two threads.
-    /// The same results as 1; worth it when a core is otherwise idle.
+    /// with 2 the independent forward passes and products of a step run on two threads,
+    /// for the steps where that measures faster. The same results as 1; worth it when a core
+    /// is otherwise idle.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     #[serde(default = "one_u8")]
     pub step_threads: u8,

@@ -9,9 +9,10 @@
 //! before), and does the element-wise rest (TD targets, the loss and its derivative, gather and
 //! scatter of the chosen actions, the ReLU derivative) in plain Rust with the same IEEE
 //! operations in the same order. The step gives the same bits as the tensor path it replaces
-//! (unit test `cpu_step_is_bit_identical_to_the_tensor_step_on_one_and_two_threads`: 24 configurations, every
-//! parameter after 600 steps); only the reported loss is summed in f64 here, so it can differ
-//! from libtorch's f32 mean in its last digits. It feeds nothing back into training.
+//! (unit test `cpu_step_is_bit_identical_to_the_tensor_step_on_one_and_two_threads`: 24
+//! configurations, every parameter after 600 steps, on one thread and on two); only the
+//! reported loss is summed in f64 here, so it can differ from libtorch's f32 mean in its last
+//! digits. It feeds nothing back into training.
 
 use tch::{Device, Kind, Tensor};
 
