@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     BestNetwork, BestRecord, ResumeArgs, Selection, TrainingAverage, check_resumed_config, finite,
-    one, one_u8, safetensors_bytes, write_result,
+    one, one_u8, report_two_thread_steps, safetensors_bytes, write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -877,12 +877,7 @@ fn run_driving(
     )?;
     let mut all = vec![result];
     all.extend(files);
-    if args.step_threads == 2 {
-        let (two, steps) = agent.two_thread_steps();
-        eprintln!(
-            "--step-threads 2: {two} of this invocation's {steps} gradient steps ran on two threads"
-        );
-    }
+    report_two_thread_steps(args.step_threads, &agent);
     Ok(DrivingRun {
         episodes: episodes_run,
         early_stop_episode: stopped_at,

@@ -330,6 +330,17 @@ pub struct SelectionArgs {
 
 // Defaults of flags added after runs were checkpointed (session 8): a checkpoint's stored
 // arguments lack them.
+/// With `--step-threads 2`, says on stderr how many of the invocation's gradient steps ran on
+/// two threads (`DqnAgent::two_thread_steps`).
+pub(crate) fn report_two_thread_steps(step_threads: u8, agent: &DqnAgent) {
+    if step_threads == 2 {
+        let (two, steps) = agent.two_thread_steps();
+        eprintln!(
+            "--step-threads 2: {two} of this invocation's {steps} gradient steps ran on two threads"
+        );
+    }
+}
+
 pub(crate) fn one_u8() -> u8 {
     1
 }
@@ -1421,12 +1432,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         args.ship_to.as_deref(),
     )?;
     files.insert(0, result);
-    if args.step_threads == 2 {
-        let (two, steps) = agent.two_thread_steps();
-        eprintln!(
-            "--step-threads 2: {two} of this invocation's {steps} gradient steps ran on two threads"
-        );
-    }
+    report_two_thread_steps(args.step_threads, &agent);
     Ok(SelectionRun {
         episodes,
         wall_s,

@@ -74,37 +74,24 @@ fn agent_eps(
     agent
 }
 
-fn bench_train_step<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+/// One gradient step per iteration; with `step_threads` 2 ([`DqnAgent::set_step_threads`],
+/// same bits, a helper thread) only in wall-clock mode, since the work is then split over two
+/// threads: compare with `train_step_threads1` of the same run.
+fn bench_train_step<M: Measurement>(c: &mut Criterion<M>, clock: &str, step_threads: usize) {
     tch::set_num_threads(threads());
-    let mut g = c.benchmark_group(format!("train_step_threads{}{clock}", threads()));
+    let two = if step_threads == 2 {
+        "_step_threads2"
+    } else {
+        ""
+    };
+    let mut g = c.benchmark_group(format!("train_step_threads{}{two}{clock}", threads()));
     for (name, obs, hidden, act, batch) in [
         ("6-128-64-25_b64", 6, vec![128, 64], 25, 64),
         ("12-512-256-5_b32", 12, vec![512, 256], 5, 32),
     ] {
         let mut a = agent(obs, &hidden, act, batch);
+        a.set_step_threads(step_threads).expect("step threads");
         // warm-up so that allocator caches and oneDNN primitives are primed
-        for _ in 0..50 {
-            a.train_step().expect("step");
-        }
-        g.bench_function(BenchmarkId::from_parameter(name), |b| {
-            b.iter(|| black_box(a.train_step().expect("step")))
-        });
-    }
-    g.finish();
-}
-
-/// The same steps with [`DqnAgent::set_step_threads`]`(2)` (same bits, a helper thread);
-/// wall clock only, since the work is split over two threads. Compare with
-/// `train_step_threads1` of the same run.
-fn bench_train_step_two_step_threads(c: &mut Criterion) {
-    tch::set_num_threads(threads());
-    let mut g = c.benchmark_group(format!("train_step_threads{}_step_threads2", threads()));
-    for (name, obs, hidden, act, batch) in [
-        ("6-128-64-25_b64", 6, vec![128, 64], 25, 64),
-        ("12-512-256-5_b32", 12, vec![512, 256], 5, 32),
-    ] {
-        let mut a = agent(obs, &hidden, act, batch);
-        a.set_step_threads(2).expect("helper thread");
         for _ in 0..50 {
             a.train_step().expect("step");
         }
@@ -220,13 +207,13 @@ fn main() {
         let mut c = Criterion::default()
             .with_measurement(ThreadCpu)
             .configure_from_args();
-        bench_train_step(&mut c, "_cputime");
+        bench_train_step(&mut c, "_cputime", 1);
         bench_forward(&mut c, "_cputime");
         c.final_summary();
     } else {
         let mut c = Criterion::default().configure_from_args();
-        bench_train_step(&mut c, "");
-        bench_train_step_two_step_threads(&mut c);
+        bench_train_step(&mut c, "", 1);
+        bench_train_step(&mut c, "", 2);
         bench_forward(&mut c, "");
         c.final_summary();
     }

@@ -527,8 +527,9 @@ impl DqnAgent {
         #[cfg(not(test))]
         let cpu = self.device == Device::Cpu;
         // With a helper, the chooser says whether this step uses it, and times it.
-        let use_helper = cpu && self.step_helper.is_some() && self.step_chooser.pick();
-        let started = (cpu && self.step_helper.is_some()).then(std::time::Instant::now);
+        let chosen = cpu && self.step_helper.is_some();
+        let use_helper = chosen && self.step_chooser.pick();
+        let started = chosen.then(std::time::Instant::now);
         let (loss_v, grad) = if cpu {
             let bs = self.batch.batch_size;
             if self.cpu_step.as_ref().map(CpuStep::batch_size) != Some(bs) {

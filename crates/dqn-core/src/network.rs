@@ -234,21 +234,9 @@ impl QNet {
         x: &Tensor,
         outs: &mut [Tensor],
     ) -> Result<(), DqnError> {
-        let n_layers = self.views.len() / 2;
-        debug_assert_eq!(outs.len(), n_layers);
-        for l in 0..n_layers {
-            let (done, rest) = outs.split_at_mut(l);
-            let input = if l == 0 { x } else { &done[l - 1] };
-            let out = &mut rest[0];
-            let _ = self.views[2 * l + 1].f_addmm_out(out, input, &self.weights_t[l])?;
-            if l + 1 < n_layers {
-                let _ = match self.activation {
-                    ActivationKind::Relu => out.f_relu_()?,
-                    ActivationKind::Tanh => out.f_tanh_()?,
-                };
-            }
-        }
-        Ok(())
+        self.layers_into(x, outs, |l, out, input| {
+            self.views[2 * l + 1].f_addmm_out(out, input, &self.weights_t[l])
+        })
     }
 
     /// Forward pass in feature-major layout: `x_t` is `[in, batch]` (one column per
@@ -322,13 +310,28 @@ impl QNet {
     /// `forward_train_t` (`addmm` into `out`, the activation in place), so the values are the
     /// same bits; nothing is allocated.
     pub(crate) fn forward_into(&self, x_t: &Tensor, outs: &mut [Tensor]) -> Result<(), DqnError> {
+        self.layers_into(x_t, outs, |l, out, input| {
+            self.bias_cols[l].f_addmm_out(out, &self.views[2 * l], input)
+        })
+    }
+
+    /// The layer loop of [`forward_into`](Self::forward_into) and
+    /// [`forward_rows_into`](Self::forward_rows_into): `affine(l, out, input)` writes layer
+    /// `l`'s affine map of `input` into `out` (in that function's layout), then the activation
+    /// runs in place on every layer but the last.
+    fn layers_into(
+        &self,
+        x: &Tensor,
+        outs: &mut [Tensor],
+        affine: impl Fn(usize, &Tensor, &Tensor) -> Result<Tensor, tch::TchError>,
+    ) -> Result<(), DqnError> {
         let n_layers = self.views.len() / 2;
         debug_assert_eq!(outs.len(), n_layers);
         for l in 0..n_layers {
             let (done, rest) = outs.split_at_mut(l);
-            let input = if l == 0 { x_t } else { &done[l - 1] };
+            let input = if l == 0 { x } else { &done[l - 1] };
             let out = &mut rest[0];
-            let _ = self.bias_cols[l].f_addmm_out(out, &self.views[2 * l], input)?;
+            let _ = affine(l, out, input)?;
             if l + 1 < n_layers {
                 let _ = match self.activation {
                     ActivationKind::Relu => out.f_relu_()?,
@@ -675,21 +678,17 @@ impl FlatOptimizer {
                     inv_bc2_sqrt: (1.0 / bc2.sqrt()) as f32,
                     eps: ADAM_EPS as f32,
                 };
-                match helper {
-                    None => adam_dispatch(p, g, m, v, &c),
-                    Some(h) => {
-                        let half = n / 2;
-                        let (p0, p1) = p.split_at_mut(half);
-                        let (g0, g1) = g.split_at(half);
-                        let (m0, m1) = m.split_at_mut(half);
-                        let (v0, v1) = v.split_at_mut(half);
-                        let c = &c;
-                        h.join(
-                            move || adam_dispatch(p0, g0, m0, v0, c),
-                            || adam_dispatch(p1, g1, m1, v1, c),
-                        );
-                    }
-                }
+                in_halves(
+                    helper,
+                    n,
+                    (p, g, m, v),
+                    |(p, g, m, v), at| {
+                        let ((p0, p1), (g0, g1)) = (p.split_at_mut(at), g.split_at(at));
+                        let ((m0, m1), (v0, v1)) = (m.split_at_mut(at), v.split_at_mut(at));
+                        ((p0, g0, m0, v0), (p1, g1, m1, v1))
+                    },
+                    |(p, g, m, v)| adam_dispatch(p, g, m, v, &c),
+                );
             }
             crate::OptimizerKind::RmsProp => {
                 let c = RmsConsts {
@@ -698,20 +697,17 @@ impl FlatOptimizer {
                     lr: self.lr as f32,
                     eps: RMS_EPS as f32,
                 };
-                match helper {
-                    None => rms_dispatch(p, g, v, &c),
-                    Some(h) => {
-                        let half = n / 2;
-                        let (p0, p1) = p.split_at_mut(half);
-                        let (g0, g1) = g.split_at(half);
-                        let (v0, v1) = v.split_at_mut(half);
-                        let c = &c;
-                        h.join(
-                            move || rms_dispatch(p1, g1, v1, c),
-                            || rms_dispatch(p0, g0, v0, c),
-                        );
-                    }
-                }
+                in_halves(
+                    helper,
+                    n,
+                    (p, g, v),
+                    |(p, g, v), at| {
+                        let ((p0, p1), (g0, g1)) = (p.split_at_mut(at), g.split_at(at));
+                        let (v0, v1) = v.split_at_mut(at);
+                        ((p0, g0, v0), (p1, g1, v1))
+                    },
+                    |(p, g, v)| rms_dispatch(p, g, v, &c),
+                );
             }
         }
     }
@@ -770,6 +766,25 @@ impl FlatOptimizer {
             }
         }
         Ok(())
+    }
+}
+
+/// `update(slices)` on this thread, or with a helper `split(slices, len / 2)` and the second
+/// half updated on the helper beside the first here (an element-wise update: the same bits).
+fn in_halves<S: Send>(
+    helper: Option<&Helper>,
+    len: usize,
+    slices: S,
+    split: impl FnOnce(S, usize) -> (S, S),
+    update: impl Fn(S) + Sync,
+) {
+    match helper {
+        None => update(slices),
+        Some(h) => {
+            let (first, second) = split(slices, len / 2);
+            let update = &update;
+            h.join(move || update(second), || update(first));
+        }
     }
 }
 
