@@ -27,6 +27,11 @@
 //! Table goal); `--selection-driver stage2` trains them under driving stage 2's network, as
 //! the shipped networks were made.
 //!
+//! `--recipe fast` is the shipped recipe with a shorter selection stage (10,000 episodes
+//! instead of 15,000) and two shorter cooperative fine-tunes (2000 episodes instead of 3000,
+//! side by side once the selection stage is done), the cooperative network the mean of 23
+//! checkpoints instead of 33 (`recipe::Length::Fast`; docs/REPRODUCTION.md §3, session 34).
+//!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
 //! RMSprop, MSE, target copies every 1000 gradient steps, linear ε per gradient step, one
@@ -79,9 +84,10 @@ struct Args {
     /// Stages run at once where the recipe allows (one core each).
     #[arg(long, default_value_t = 2)]
     jobs: usize,
-    /// The recipe: shipped (the shipped networks', REPRODUCTION §3) or paper (the paper's
-    /// method as written plus the authors' agent conventions where it is silent; no
-    /// cooperation shaping, no averaging).
+    /// The recipe: shipped (the shipped networks', REPRODUCTION §3), fast (the same with a
+    /// 10,000-episode selection stage and two 2000-episode cooperative fine-tunes side by
+    /// side: about 20 % less wall time) or paper (the paper's method as written plus the
+    /// authors' agent conventions where it is silent; no cooperation shaping, no averaging).
     /// (default: shipped; a resumed run follows the plan it started with).
     #[arg(long)]
     recipe: Option<String>,
@@ -290,23 +296,28 @@ fn run() -> Result<()> {
                 pass.selection = vec!["--targets".into(), m.to_string()];
             }
             let mut stages = match args.recipe.as_deref().unwrap_or("shipped") {
-                "shipped" if args.paper_options_given() => {
+                "shipped" | "fast" if args.paper_options_given() => {
                     anyhow::bail!(
                         "--paper-gradient-step-per, --paper-exploration-decay, \
                          --paper-target-copy, --paper-driver and the --paper-driving-* and \
                          --paper-cooperative-* options are options of --recipe paper"
                     )
                 }
-                "shipped" => recipe::shipped_with(
+                name @ ("shipped" | "fast") => recipe::shipped_with(
                     &args.out,
                     size,
                     &pass,
                     &recipe::ShippedOptions {
                         selection_driver: args.selection_driver.unwrap_or_default(),
+                        length: if name == "fast" {
+                            recipe::Length::Fast
+                        } else {
+                            recipe::Length::Full
+                        },
                     },
                 )?,
                 "paper" if args.selection_driver.is_some() => {
-                    anyhow::bail!("--selection-driver is an option of --recipe shipped")
+                    anyhow::bail!("--selection-driver is an option of --recipe shipped and fast")
                 }
                 "paper" => recipe::paper_with(
                     &args.out,
@@ -333,7 +344,7 @@ fn run() -> Result<()> {
                         },
                     },
                 )?,
-                other => anyhow::bail!("unknown --recipe '{other}' (shipped or paper)"),
+                other => anyhow::bail!("unknown --recipe '{other}' (shipped, fast or paper)"),
             };
             recipe::shift_training_seeds(&mut stages, args.seed.unwrap_or(0))?;
             let spec = TableSpec {

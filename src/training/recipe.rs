@@ -164,6 +164,24 @@ pub enum SelectionDriver {
     Chosen,
 }
 
+/// How long the shipped recipe's upper stages train (`train_all --recipe shipped` or
+/// `--recipe fast`). The driving chain, the cooperative base and shaped stages and every
+/// seed are the same in both; each training run is deterministic and its ε falls per
+/// decision, not per episode, so a shorter stage is the first episodes of the longer one.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum Length {
+    /// As docs/REPRODUCTION.md §3 gives it: the selection stage 15,000 episodes, the two
+    /// cooperative fine-tunes 3000 each, the cooperative network the mean of 33 checkpoints.
+    #[default]
+    Full,
+    /// The selection stage 10,000 episodes (so it ends about when the shaped stage does) and
+    /// the two fine-tunes 2000 each (then side by side, one core each), the cooperative
+    /// network the mean of 23 checkpoints (the shaped stage's 11 and episodes 1000-2000 of
+    /// each fine-tune): about 20 % less wall time. From scratch at the paper's model it met
+    /// every Table goal (docs/REPRODUCTION.md §3, session 34).
+    Fast,
+}
+
 /// Options of the shipped recipe beyond its size and the flags passed on. `Default` is
 /// `train_all`'s recipe; the shipped networks' chain trained its selection stages as
 /// `selection_driver: SelectionDriver::Stage2` does.
@@ -171,6 +189,9 @@ pub enum SelectionDriver {
 pub struct ShippedOptions {
     /// The driver of the selection and first cooperative stages.
     pub selection_driver: SelectionDriver,
+    /// How long the selection stage and the cooperative fine-tunes train.
+    #[serde(default)]
+    pub length: Length,
 }
 
 /// The recipe of the three shipped networks (docs/REPRODUCTION.md §3) with the default
@@ -198,6 +219,10 @@ pub fn shipped_with(
     let quick = size == Size::Quick;
     // (episodes, evaluation every, checkpoints averaged) of the stages whose length matters.
     let n = |full: u64, quick_n: u64| if quick { quick_n } else { full };
+    // The stages that `Length::Fast` shortens: (full, fast, quick) episodes.
+    let fast = options.length == Length::Fast;
+    let len = |full: u64, fast_n: u64, quick_n: u64| n(if fast { fast_n } else { full }, quick_n);
+    let (selection_episodes, fine_tune_episodes) = (len(15_000, 10_000, 4), len(3000, 2000, 4));
     let shrink_driving = if quick {
         " --horizon 300 --learning-starts 100 --eval-every 2 --eval-episodes 2"
     } else {
@@ -344,7 +369,7 @@ pub fn shipped_with(
                 format!(
                     "--seed 0 --driver {} {coop_flags} --eval-threads 2 --episodes {}",
                     p(sd, "driving.safetensors"),
-                    n(15_000, 4)
+                    selection_episodes
                 ),
                 shrink_selection,
             ),
@@ -414,7 +439,7 @@ pub fn shipped_with(
                     &format!("cooperative-ep{}.safetensors", n(2800, 4))
                 ),
                 p("driving", "driving.safetensors"),
-                n(3000, 4)
+                fine_tune_episodes
             ),
             shrink_selection,
         ),
@@ -430,7 +455,7 @@ pub fn shipped_with(
                  --save-every-eval --episodes {}",
                 p("cooperative-shaped-soup", "cooperative.safetensors"),
                 p("driving", "driving.safetensors"),
-                n(3000, 4)
+                fine_tune_episodes
             ),
             shrink_selection,
         ),
@@ -453,8 +478,8 @@ pub fn shipped_with(
                 .join(","),
             ],
             soup("cooperative-shaped", aa_first, n(4000, 4), aa_step),
-            soup("cooperative-ft1", ae_first, n(3000, 4), ae_step),
-            soup("cooperative-ft2", ae_first, n(3000, 4), ae_step),
+            soup("cooperative-ft1", ae_first, fine_tune_episodes, ae_step),
+            soup("cooperative-ft2", ae_first, fine_tune_episodes, ae_step),
         ]
         .concat(),
         out,
@@ -1264,6 +1289,7 @@ mod tests {
     fn quick_under(driver: SelectionDriver) -> Vec<Stage> {
         let options = ShippedOptions {
             selection_driver: driver,
+            ..Default::default()
         };
         shipped_with(
             Path::new("runs/x"),
@@ -1687,5 +1713,69 @@ mod tests {
             differ,
             ["selection", "cooperative-base", "cooperative-shaped"]
         );
+    }
+
+    #[test]
+    fn the_fast_recipe_shortens_only_the_selection_stage_and_the_fine_tunes() {
+        let out = Path::new("runs/x");
+        let plan = |length| {
+            let options = ShippedOptions {
+                length,
+                ..Default::default()
+            };
+            shipped_with(out, Size::Full, &Passthrough::default(), &options).unwrap()
+        };
+        let (full, fast) = (plan(Length::Full), plan(Length::Fast));
+        let default = shipped(out, Size::Full, &Passthrough::default()).unwrap();
+        assert_eq!(commands(&full), commands(&default));
+        assert_eq!(full.len(), fast.len());
+        let differ: Vec<&str> = full
+            .iter()
+            .zip(&fast)
+            .filter(|(a, b)| a.command != b.command || a.needs != b.needs)
+            .map(|(a, _)| a.name.as_str())
+            .collect();
+        assert_eq!(
+            differ,
+            [
+                "selection",
+                "cooperative-ft1",
+                "cooperative-ft2",
+                "cooperative"
+            ]
+        );
+        let episodes = |stages: &[Stage], name: &str| selection_stage(stages, name).1.episodes;
+        assert_eq!(episodes(&full, "selection"), 15_000);
+        assert_eq!(episodes(&fast, "selection"), 10_000);
+        for ft in ["cooperative-ft1", "cooperative-ft2"] {
+            assert_eq!(episodes(&full, ft), 3000);
+            assert_eq!(episodes(&fast, ft), 2000);
+        }
+        // The mean: the shaped stage's 11 checkpoints and episodes 1000-2000 of each fine-tune,
+        // every one a checkpoint that its stage writes (every 200 episodes).
+        let mean = |stages: &[Stage]| match &stages
+            .iter()
+            .find(|s| s.name == "cooperative")
+            .unwrap()
+            .task
+        {
+            Task::Average(a) => a.inputs.clone(),
+            _ => panic!("cooperative is not an average"),
+        };
+        assert_eq!(mean(&full).len(), 33);
+        let fast_mean = mean(&fast);
+        assert_eq!(fast_mean.len(), 23);
+        for ft in ["cooperative-ft1", "cooperative-ft2"] {
+            let eps: Vec<String> = fast_mean
+                .iter()
+                .filter(|f| f.starts_with(out.join(ft)))
+                .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+                .collect();
+            let want: Vec<String> = (1000..=2000)
+                .step_by(200)
+                .map(|e| format!("cooperative-ep{e}.safetensors"))
+                .collect();
+            assert_eq!(eps, want, "{ft}");
+        }
     }
 }
