@@ -689,7 +689,7 @@ fn driving_exploration_decay_falls_linearly_per_gradient_step_to_its_floor() {
 fn eval_keep_most_cooperative_keeps_the_most_cooperative_evaluation_and_resumes_to_the_same_bytes()
 {
     use shepherd_rl::resume::StopSignal;
-    use shepherd_rl::training::{resume_selection, train_selection_until};
+    use shepherd_rl::training::{ResumeOptions, resume_selection, train_selection_until};
     let tmp = std::env::temp_dir().join(format!("shepherd-rl-keepcm-{}", std::process::id()));
     std::fs::remove_dir_all(&tmp).ok();
     let argv = |out: &std::path::Path, min_success: &'static str| {
@@ -778,7 +778,7 @@ fn eval_keep_most_cooperative_keeps_the_most_cooperative_evaluation_and_resumes_
     };
     train_selection_until(&SelectionArgs::parse_from(argv(&cut, "0")), driver, &stop).unwrap();
     watcher.join().unwrap();
-    let resumed = resume_selection(&cut, None, 1, 1, &StopSignal::never()).unwrap();
+    let resumed = resume_selection(&cut, &ResumeOptions::default(), &StopSignal::never()).unwrap();
     assert_eq!(bytes(resumed.files[0].clone()), bytes(run.files[0].clone()));
     assert_eq!(
         bytes(cut.join("episodes.csv")).len(),

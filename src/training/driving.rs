@@ -36,8 +36,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    BestNetwork, BestRecord, ResumeArgs, Selection, TrainingAverage, check_resumed_config, finite,
-    one, one_u8, report_two_thread_steps, safetensors_bytes, write_result,
+    BestNetwork, BestRecord, ResumeArgs, ResumeOptions, Selection, TrainingAverage,
+    check_resumed_config, finite, one, one_u8, report_two_thread_steps, safetensors_bytes,
+    write_result,
 };
 use crate::dqn::{DqnAgent, DqnConfig, Exploration, TargetUpdateUnit, Transition};
 use crate::env::{
@@ -297,21 +298,21 @@ pub fn train_driving(args: &DrivingArgs, stop: &StopSignal) -> Result<DrivingRun
 }
 
 /// Continues the driving run in `out` from its latest checkpoint with the run's own
-/// arguments, `max_seconds` being this invocation's budget; it ends with the same networks,
-/// byte for byte, as the uninterrupted run.
+/// arguments and this invocation's `options` (its time budget and thread counts); it ends
+/// with the same networks, byte for byte, as the uninterrupted run.
 pub fn resume_driving(
     out: &Path,
-    max_seconds: Option<f64>,
-    torch_threads: i32,
-    step_threads: u8,
+    options: &ResumeOptions,
     stop: &StopSignal,
 ) -> Result<DrivingRun> {
     let resumed: Resumed<DrivingState> = Checkpoints::of(out).load()?;
     let mut args = resumed.state.args.clone();
     args.out = out.to_path_buf();
-    args.max_seconds = max_seconds;
-    args.torch_threads = torch_threads;
-    args.step_threads = step_threads;
+    options.apply(
+        &mut args.max_seconds,
+        &mut args.torch_threads,
+        &mut args.step_threads,
+    );
     run_driving(&args, Some(resumed), stop)
 }
 
@@ -325,13 +326,7 @@ pub fn cli_main() -> Result<()> {
         .any(|a| a == "--resume" || a.starts_with("--resume="))
     {
         let r = ResumeArgs::parse_from(&argv);
-        resume_driving(
-            &r.resume,
-            r.max_seconds,
-            r.torch_threads,
-            r.step_threads,
-            &stop,
-        )?
+        resume_driving(&r.resume, &r.options, &stop)?
     } else {
         train_driving(&DrivingArgs::parse_from(&argv), &stop)?
     };

@@ -360,21 +360,59 @@ fn default_target_update_unit() -> String {
     "episodes".into()
 }
 
+/// What a resumed invocation chooses for itself ([`resume_selection`],
+/// [`driving::resume_driving`]); everything else (the flags, the driver, every counter and RNG)
+/// comes from the run's checkpoint. The defaults are the trainers' own: no time budget, one
+/// libtorch thread, one thread per gradient step.
+///
+/// ```
+/// use shepherd_rl::training::ResumeOptions;
+/// let o = ResumeOptions { max_seconds: Some(600.0), ..ResumeOptions::default() };
+/// assert_eq!((o.torch_threads, o.step_threads), (1, 1));
+/// ```
+#[derive(clap::Args, Debug, Clone, PartialEq)]
+pub struct ResumeOptions {
+    /// This invocation's time budget in seconds (the run's own `--max-seconds` is not
+    /// reused); `None`: until the run's end.
+    #[arg(long)]
+    pub max_seconds: Option<f64>,
+    /// libtorch intra-op threads.
+    #[arg(long, default_value_t = 1)]
+    pub torch_threads: i32,
+    /// Threads of each gradient step (1 or 2; the same results; two only where they
+    /// measure faster).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub step_threads: u8,
+}
+
+impl Default for ResumeOptions {
+    fn default() -> Self {
+        ResumeOptions {
+            max_seconds: None,
+            torch_threads: 1,
+            step_threads: 1,
+        }
+    }
+}
+
+impl ResumeOptions {
+    /// These options over a run's own arguments.
+    fn apply(&self, max_seconds: &mut Option<f64>, torch: &mut i32, step: &mut u8) {
+        *max_seconds = self.max_seconds;
+        *torch = self.torch_threads;
+        *step = self.step_threads;
+    }
+}
+
 /// The flags a `--resume` command line may hold.
 #[derive(Parser, Debug, Clone)]
 pub(crate) struct ResumeArgs {
     /// The run directory.
     #[arg(long)]
     pub(crate) resume: PathBuf,
-    /// This invocation's time budget (the run's own `--max-seconds` is not reused).
-    #[arg(long)]
-    pub(crate) max_seconds: Option<f64>,
-    /// libtorch intra-op threads.
-    #[arg(long, default_value_t = 1)]
-    pub(crate) torch_threads: i32,
-    /// Threads of each gradient step (1 or 2; the same results).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub(crate) step_threads: u8,
+    /// This invocation's own choices.
+    #[command(flatten)]
+    pub(crate) options: ResumeOptions,
 }
 
 fn default_eval_keep_min_success() -> f64 {
@@ -775,22 +813,23 @@ pub fn train_selection_until(
 }
 
 /// Continues the run in `out` from its latest checkpoint ([`Checkpoints`]) with the run's
-/// own arguments and driving network, `max_seconds` being this invocation's budget. The
-/// networks it ends with are byte-identical to those of the uninterrupted run.
+/// own arguments and driving network, and this invocation's `options` (its time budget and
+/// thread counts). The networks it ends with are byte-identical to those of the
+/// uninterrupted run.
 pub fn resume_selection(
     out: &Path,
-    max_seconds: Option<f64>,
-    torch_threads: i32,
-    step_threads: u8,
+    options: &ResumeOptions,
     stop: &StopSignal,
 ) -> anyhow::Result<SelectionRun> {
     let ckpts = Checkpoints::of(out);
     let resumed: Resumed<SelectionState> = ckpts.load()?;
     let mut args = resumed.state.args.clone();
     args.out = out.to_path_buf();
-    args.max_seconds = max_seconds;
-    args.torch_threads = torch_threads;
-    args.step_threads = step_threads;
+    options.apply(
+        &mut args.max_seconds,
+        &mut args.torch_threads,
+        &mut args.step_threads,
+    );
     let driver = load_driver(&args)?;
     run_selection(&args, driver, Some(resumed), stop)
 }
@@ -1529,13 +1568,7 @@ pub fn cli_main(preset: &[&str]) -> anyhow::Result<()> {
     {
         // The run's own flags come from its checkpoint; the preset is not applied again.
         let r = ResumeArgs::parse_from(program.iter().chain(&user));
-        let run = resume_selection(
-            &r.resume,
-            r.max_seconds,
-            r.torch_threads,
-            r.step_threads,
-            &stop,
-        )?;
+        let run = resume_selection(&r.resume, &r.options, &stop)?;
         println!(
             "resumed {}: {} episodes in all, {} decisions, {:.1} s; wrote {:?}",
             r.resume.display(),

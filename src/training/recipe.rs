@@ -23,7 +23,7 @@ use super::driving::{DrivingArgs, resume_driving, train_driving};
 use super::keep::EvalKeep;
 use super::select::{SelectDriverArgs, select_driver};
 use super::table::{TableRowArgs, table_row};
-use super::{SelectionArgs, load_driver, resume_selection, train_selection_until};
+use super::{ResumeOptions, SelectionArgs, load_driver, resume_selection, train_selection_until};
 use crate::dqn::checkpoint::write_atomic;
 use crate::resume::{Checkpoints, StopSignal};
 
@@ -1078,6 +1078,15 @@ pub struct StageReport {
 
 const STAGE_FILE: &str = "stage.json";
 
+/// A resumed stage runs to its end on the thread counts its plan gives.
+fn resume_options(torch_threads: i32, step_threads: u8) -> ResumeOptions {
+    ResumeOptions {
+        max_seconds: None,
+        torch_threads,
+        step_threads,
+    }
+}
+
 fn selected_of(run_json: &Path) -> serde_json::Value {
     let Ok(text) = fs::read_to_string(run_json) else {
         return serde_json::Value::Null;
@@ -1130,7 +1139,11 @@ fn run_stage(
     let r = match &stage.task {
         Task::Driving(args) => {
             let run = if resumable {
-                resume_driving(&dir, None, args.torch_threads, args.step_threads, stop)?
+                resume_driving(
+                    &dir,
+                    &resume_options(args.torch_threads, args.step_threads),
+                    stop,
+                )?
             } else {
                 let mut a = (**args).clone();
                 a.force = resume; // a stage killed before its first checkpoint starts again
@@ -1149,7 +1162,11 @@ fn run_stage(
         }
         Task::Selection(args) => {
             let run = if resumable {
-                resume_selection(&dir, None, args.torch_threads, args.step_threads, stop)?
+                resume_selection(
+                    &dir,
+                    &resume_options(args.torch_threads, args.step_threads),
+                    stop,
+                )?
             } else {
                 let mut a = (**args).clone();
                 a.force = resume;
