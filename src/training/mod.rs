@@ -245,6 +245,12 @@ pub struct SelectionArgs {
     /// Also keep every evaluated network as `<out>/<name>-ep<N>.safetensors`.
     #[arg(long, default_value_t = false)]
     pub save_every_eval: bool,
+    /// Also keep the network every this many episodes as `<out>/<name>-ep<N>.safetensors`,
+    /// evaluated or not (0: off): with `--eval-every 0`, the checkpoints that `--save-every-eval`
+    /// writes, the same bytes, without the evaluations' time.
+    #[arg(long, default_value_t = 0)]
+    #[serde(default)]
+    pub save_every: u64,
     /// Start from these weights (a selection network of the same shape) instead of a random
     /// initialisation: fine-tuning, e.g. at a smaller `--nw`.
     #[arg(long)]
@@ -1294,7 +1300,17 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
             agent.exploration_rate()
         ));
         bar.inc(1);
-        if args.eval_every > 0 && (ep + 1) % args.eval_every == 0 {
+        let evaluated = args.eval_every > 0 && (ep + 1) % args.eval_every == 0;
+        let saved_by_eval = evaluated && args.save_every_eval;
+        if args.save_every > 0 && (ep + 1) % args.save_every == 0 && !saved_by_eval {
+            crate::dqn::checkpoint::write_atomic(
+                &args
+                    .out
+                    .join(format!("{}-ep{}.safetensors", args.name, ep + 1)),
+                &safetensors_bytes(&export(&agent)?)?,
+            )?;
+        }
+        if evaluated {
             let mlp = export(&agent)?;
             let net = MlpSelector::new(mlp.clone(), cfg.n_hat, cfg.m_hat)?;
             let hysteresis = args

@@ -223,6 +223,16 @@ pub fn shipped_with(
     let fast = options.length == Length::Fast;
     let len = |full: u64, fast_n: u64, quick_n: u64| n(if fast { fast_n } else { full }, quick_n);
     let (selection_episodes, fine_tune_episodes) = (len(15_000, 10_000, 4), len(3000, 2000, 4));
+    // How the shaped stage and the fine-tunes keep the checkpoints that the means average:
+    // the shipped recipe evaluates them (every 200 episodes, 100 episodes each) and keeps every
+    // evaluated network; nothing downstream reads those evaluations (the fine-tunes start from
+    // a checkpoint and a mean, the cooperative network is a mean), so the fast recipe keeps
+    // the same networks without evaluating them (`--save-every`, the same bytes).
+    let keep_checkpoints = if fast {
+        format!("--eval-every 0 --save-every {}", n(200, 2))
+    } else {
+        "--save-every-eval".to_string()
+    };
     let shrink_driving = if quick {
         " --horizon 300 --learning-starts 100 --eval-every 2 --eval-episodes 2"
     } else {
@@ -402,7 +412,7 @@ pub fn shipped_with(
             selection_trainer(
                 format!(
                     "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
-                     --save-every-eval --episodes {}",
+                     {keep_checkpoints} --episodes {}",
                     p("cooperative-base", "cooperative.safetensors"),
                     p(sd, "driving.safetensors"),
                     n(4000, 4)
@@ -433,7 +443,7 @@ pub fn shipped_with(
         selection_trainer(
             format!(
                 "--seed 1 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
-                 --save-every-eval --episodes {}",
+                 {keep_checkpoints} --episodes {}",
                 p(
                     "cooperative-shaped",
                     &format!("cooperative-ep{}.safetensors", n(2800, 4))
@@ -452,7 +462,7 @@ pub fn shipped_with(
         selection_trainer(
             format!(
                 "--seed 2 --init {} --driver {} {coop_flags} --same-target-penalty 40 \
-                 --save-every-eval --episodes {}",
+                 {keep_checkpoints} --episodes {}",
                 p("cooperative-shaped-soup", "cooperative.safetensors"),
                 p("driving", "driving.safetensors"),
                 fine_tune_episodes
@@ -1733,7 +1743,8 @@ mod tests {
     }
 
     #[test]
-    fn the_fast_recipe_shortens_only_the_selection_stage_and_the_fine_tunes() {
+    fn the_fast_recipe_shortens_the_selection_stage_and_the_fine_tunes_and_skips_unread_evaluations()
+     {
         let out = Path::new("runs/x");
         let plan = |length| {
             let options = ShippedOptions {
@@ -1756,6 +1767,7 @@ mod tests {
             differ,
             [
                 "selection",
+                "cooperative-shaped",
                 "cooperative-ft1",
                 "cooperative-ft2",
                 "cooperative"
@@ -1768,6 +1780,27 @@ mod tests {
             assert_eq!(episodes(&full, ft), 3000);
             assert_eq!(episodes(&fast, ft), 2000);
         }
+        // The stages whose checkpoints are averaged keep them every 200 episodes, evaluated
+        // (shipped) or not (fast); the shaped stage is otherwise the same.
+        for name in ["cooperative-shaped", "cooperative-ft1", "cooperative-ft2"] {
+            let (a, b) = (
+                selection_stage(&full, name).1,
+                selection_stage(&fast, name).1,
+            );
+            assert!(
+                a.save_every_eval && a.eval_every == 200 && a.save_every == 0,
+                "{name}"
+            );
+            assert!(
+                !b.save_every_eval && b.eval_every == 0 && b.save_every == 200,
+                "{name}"
+            );
+        }
+        let shaped = |stages: &[Stage]| {
+            let a = selection_stage(stages, "cooperative-shaped").1;
+            (a.episodes, a.seed, a.init.clone(), a.driver.clone())
+        };
+        assert_eq!(shaped(&full), shaped(&fast));
         // The mean: the shaped stage's 11 checkpoints and episodes 1000-2000 of each fine-tune,
         // every one a checkpoint that its stage writes (every 200 episodes).
         let mean = |stages: &[Stage]| match &stages
