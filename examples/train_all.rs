@@ -30,7 +30,9 @@
 //! `--recipe fast` is the shipped recipe with a shorter selection stage (10,000 episodes
 //! instead of 15,000) and two shorter cooperative fine-tunes (2000 episodes instead of 3000,
 //! side by side once the selection stage is done), the cooperative network the mean of 23
-//! checkpoints instead of 33 (`recipe::Length::Fast`; docs/REPRODUCTION.md §3, session 34).
+//! checkpoints instead of 33, which the shaped stage and the fine-tunes keep without evaluating
+//! them (`--eval-every 0 --save-every 200`, the same bytes) (`recipe::Length::Fast`;
+//! docs/REPRODUCTION.md §3, session 34).
 //!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,

@@ -177,8 +177,10 @@ pub enum Length {
     /// The selection stage 10,000 episodes (so it ends about when the shaped stage does) and
     /// the two fine-tunes 2000 each (then side by side, one core each), the cooperative
     /// network the mean of 23 checkpoints (the shaped stage's 11 and episodes 1000-2000 of
-    /// each fine-tune): about 20 % less wall time. From scratch at the paper's model it met
-    /// every Table goal (docs/REPRODUCTION.md §3, session 34).
+    /// each fine-tune); the shaped stage and the fine-tunes keep those checkpoints without
+    /// evaluating them (`--eval-every 0 --save-every 200`: the same bytes; nothing downstream
+    /// reads those evaluations). From scratch at the paper's model it met every Table goal
+    /// (docs/REPRODUCTION.md §3, session 34).
     Fast,
 }
 
