@@ -1140,6 +1140,13 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
     let export = |agent: &DqnAgent| -> anyhow::Result<PlainMlp> {
         Ok(agent.to_plain_mlp()?.with_input_scale(scale)?)
     };
+    // `--save-every` and `--save-every-eval`: the network after episode `ep` as
+    // `<out>/<name>-ep<ep>.safetensors`.
+    let keep_network = |ep: u64, mlp: &PlainMlp| -> anyhow::Result<()> {
+        let path = args.out.join(format!("{}-ep{ep}.safetensors", args.name));
+        crate::dqn::checkpoint::write_atomic(&path, &safetensors_bytes(mlp)?)?;
+        Ok(())
+    };
     let bar = indicatif::ProgressBar::new(args.episodes);
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} [{bar:40}] {pos}/{len} ep ({eta} left)  {msg}",
@@ -1303,12 +1310,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
         let evaluated = args.eval_every > 0 && (ep + 1) % args.eval_every == 0;
         let saved_by_eval = evaluated && args.save_every_eval;
         if args.save_every > 0 && (ep + 1) % args.save_every == 0 && !saved_by_eval {
-            crate::dqn::checkpoint::write_atomic(
-                &args
-                    .out
-                    .join(format!("{}-ep{}.safetensors", args.name, ep + 1)),
-                &safetensors_bytes(&export(&agent)?)?,
-            )?;
+            keep_network(ep + 1, &export(&agent)?)?;
         }
         if evaluated {
             let mlp = export(&agent)?;
@@ -1338,12 +1340,7 @@ fn train_with_driver<D: DrivingController + Clone + Sync + 'static>(
                 .evals
                 .push((ep + 1, s.success_rate, finite(s.settling_time_mean), s.cm));
             if args.save_every_eval {
-                crate::dqn::checkpoint::write_atomic(
-                    &args
-                        .out
-                        .join(format!("{}-ep{}.safetensors", args.name, ep + 1)),
-                    &safetensors_bytes(&mlp)?,
-                )?;
+                keep_network(ep + 1, &mlp)?;
             }
             let better = BestNetwork::consider_by(
                 &mut best,
