@@ -1086,6 +1086,14 @@ pub struct StageReport {
     /// How that network was chosen, from the trainer's `run.json` (`selected`,
     /// `best_eval_episode`, …), or the averaging summary.
     pub selected: serde_json::Value,
+    /// When its last invocation started, in seconds from the start of the [`run`] that ran it
+    /// (with [`finished_s`](Self::finished_s), the recipe's timeline: which stages ran side by
+    /// side, which waited). `None` in a `stage.json` written before session 35.
+    #[serde(default)]
+    pub started_s: Option<f64>,
+    /// When it finished, in seconds from the start of the [`run`] that ran it.
+    #[serde(default)]
+    pub finished_s: Option<f64>,
 }
 
 const STAGE_FILE: &str = "stage.json";
@@ -1125,6 +1133,7 @@ fn run_stage(
     out: &Path,
     resume: bool,
     stop: &StopSignal,
+    run_started: Instant,
 ) -> anyhow::Result<Option<StageReport>> {
     let dir = out.join(&stage.name);
     let resumable = resume && Checkpoints::of(&dir).latest()?.is_some();
@@ -1137,6 +1146,8 @@ fn run_stage(
         episodes,
         result,
         selected,
+        started_s: Some(started.duration_since(run_started).as_secs_f64()),
+        finished_s: Some(run_started.elapsed().as_secs_f64()),
     };
     // A stage that runs once to its end (averaging, choosing): its one-line summary.
     let one_shot = |summary: String, out: &Path| {
@@ -1235,6 +1246,7 @@ pub fn run(
             }
         }
     }
+    let run_started = Instant::now();
     let mut running: HashSet<String> = HashSet::new();
     let mut failed: Option<anyhow::Error> = None;
     let mut stopped = false;
@@ -1254,7 +1266,7 @@ pub fn run(
                         running.insert(s.name.clone());
                         let tx = tx.clone();
                         scope.spawn(move || {
-                            let r = run_stage(s, out, resume, stop);
+                            let r = run_stage(s, out, resume, stop, run_started);
                             let _ = tx.send((s.name.clone(), r));
                         });
                     }
@@ -1268,9 +1280,10 @@ pub fn run(
             match r {
                 Ok(Some(rep)) => {
                     eprintln!(
-                        "train_all: {} finished in {:.0} s -> {}",
+                        "train_all: {} finished in {:.0} s (at {:.0} s) -> {}",
                         name,
                         rep.wall_s,
+                        rep.finished_s.unwrap_or(f64::NAN),
                         rep.result.display()
                     );
                     reports.insert(name, rep);
