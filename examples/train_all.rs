@@ -20,7 +20,8 @@
 //! validated like the Table (1h1t, 1h5t, 2h5t and 2h5t robustness on seeds `--table-seeds`,
 //! `--table-episodes` each), one stage per row and seed that starts as soon as its networks
 //! exist (`shepherd_rl::training::table`), and `<out>/report.json` lists every stage's
-//! command, seed, wall time and selected checkpoint beside the Table. `--quick` runs every
+//! command, seed, wall time, start and end (`started_s`, `finished_s`: the timeline) and
+//! selected checkpoint beside the Table. `--quick` runs every
 //! stage for a few short episodes (CI: it checks the plumbing, not the networks).
 //! The selection network and the first two cooperative stages train under the final driver
 //! (`--selection-driver chosen`, the default since session 23: from scratch it meets every
