@@ -6,7 +6,7 @@
 //! ```
 //!
 //! A resumed run follows the plan it started with (`<out>/recipe.json`: every stage's command
-//! line), so `--resume` takes neither `--recipe`, `--selection-driver`,
+//! line), so `--resume` takes neither `--recipe`, `--selection-driver`, `--driving-polish`,
 //! the `--paper-*` options, `--seed` nor `--quick`.
 //! `--seed K` adds K to every trainer's seed (`recipe::shift_training_seeds`): the same recipe
 //! from another random initialisation, validated on the same Table seeds.
@@ -34,6 +34,13 @@
 //! checkpoints instead of 33, which the shaped stage and the fine-tunes keep without evaluating
 //! them (`--eval-every 0 --save-every 200`, the same bytes) (`recipe::Length::Fast`;
 //! docs/REPRODUCTION.md §3, session 34).
+//!
+//! `--driving-polish K` (shipped and fast recipes; default 0, the recipe as it was) refines
+//! the chosen driver K more times (the refinement's run from it with training seeds 0…K−1,
+//! side by side, each averaged over its episodes 100–300) and keeps whichever of the first
+//! choice and those K means fails least in 10,000 1h1t episodes, for models where the first
+//! driver misses the 1h1t goal (`recipe::ShippedOptions::driving_polish`; at λ = 1.5:
+//! docs/REPRODUCTION.md §3, session 36).
 //!
 //! `--recipe paper` trains the paper's way instead (`shepherd_rl::training::recipe::paper`):
 //! the driving network, then the 1h5t and 2h5t networks with it, the Table's hyperparameters,
@@ -100,6 +107,14 @@ struct Args {
     /// [default: chosen].
     #[arg(long, value_enum)]
     selection_driver: Option<recipe::SelectionDriver>,
+    /// The shipped and fast recipes' driver polish rounds: K more runs of the refinement from
+    /// the chosen driver (training seeds 0…K−1, one core each), each averaged over its
+    /// episodes 100-300, and the driver whichever of the first choice and those K means fails
+    /// least in 10,000 1h1t episodes (not in the shipped chain; for models where the first
+    /// driver misses the 1h1t goal, e.g. λ = 1.5: docs/REPRODUCTION.md §3, session 36)
+    /// [default: 0, the recipe as it was].
+    #[arg(long)]
+    driving_polish: Option<u32>,
     /// The paper recipe's gradient steps, where the paper is silent: one per decision of all
     /// the herders (`--train-freq 2` at 2h5t) or one per herder transition (the paper recipe
     /// until session 26) [default: decision].
@@ -265,6 +280,7 @@ fn run() -> Result<()> {
         Some(mut stages) => {
             if args.recipe.is_some()
                 || args.selection_driver.is_some()
+                || args.driving_polish.is_some()
                 || args.paper_options_given()
                 || args.seed.is_some()
                 || args.quick
@@ -273,7 +289,7 @@ fn run() -> Result<()> {
             {
                 anyhow::bail!(
                     "--resume follows the plan in {}/recipe.json; drop --recipe, \
-                     --selection-driver, the --paper-* options, --seed, --quick, --targets \
+                     --selection-driver, --driving-polish, the --paper-* options, --seed, --quick, --targets \
                      and the model's flags",
                     args.out.display()
                 );
@@ -317,10 +333,14 @@ fn run() -> Result<()> {
                         } else {
                             recipe::Length::Full
                         },
+                        driving_polish: args.driving_polish.unwrap_or(0),
                     },
                 )?,
                 "paper" if args.selection_driver.is_some() => {
                     anyhow::bail!("--selection-driver is an option of --recipe shipped and fast")
+                }
+                "paper" if args.driving_polish.is_some() => {
+                    anyhow::bail!("--driving-polish is an option of --recipe shipped and fast")
                 }
                 "paper" => recipe::paper_with(
                     &args.out,

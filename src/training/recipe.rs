@@ -194,7 +194,24 @@ pub struct ShippedOptions {
     /// How long the selection stage and the cooperative fine-tunes train.
     #[serde(default)]
     pub length: Length,
+    /// Polish rounds of the driver (`train_all --driving-polish K`; 0, the default, is the
+    /// recipe as it was, the same stages and bytes). With `K > 0` the driver that
+    /// `select_driver` chooses from the refinement's two means (then `driving-first`) is
+    /// refined `K` more times, each run the refinement's command from that driver with
+    /// training seed `0, 1, …, K − 1` (`driving-polish-<k>`, side by side, one core each), each
+    /// averaged over its checkpoints of episodes 100–300 (`driving-polish-<k>-mean`), and the
+    /// recipe's driver is whichever of `driving-first` and those `K` means fails least in
+    /// 10,000 1h1t episodes (`driving`). Not in the shipped chain: at λ = 1.5 the first driver
+    /// fails in 63 of 10,000 episodes and misses the 1h1t goal, where one such run's mean
+    /// failed in 1 (docs/REPRODUCTION.md §3, session 36); the means of separate runs differ
+    /// much more than their episodes' noise, so the rounds are a search and the 10,000
+    /// episodes pick.
+    #[serde(default)]
+    pub driving_polish: u32,
 }
+
+/// The most polish rounds [`ShippedOptions::driving_polish`] takes.
+pub const MAX_DRIVING_POLISH: u32 = 64;
 
 /// The recipe of the three shipped networks (docs/REPRODUCTION.md §3) with the default
 /// [`ShippedOptions`] (the selection stages under the chosen driver; the shipped networks'
@@ -212,6 +229,13 @@ pub fn shipped_with(
     options: &ShippedOptions,
 ) -> anyhow::Result<Vec<Stage>> {
     no_whitespace("--out", out)?;
+    if options.driving_polish > MAX_DRIVING_POLISH {
+        anyhow::bail!(
+            "driving_polish (--driving-polish) {}: at most {MAX_DRIVING_POLISH} rounds (each is \
+             a 300-episode training run)",
+            options.driving_polish
+        );
+    }
     let p = |stage: &str, file: &str| out.join(stage).join(file).display().to_string();
     // The driver of the selection, cooperative-base and cooperative-shaped stages.
     let sd = match options.selection_driver {
@@ -268,11 +292,46 @@ pub fn shipped_with(
     // The refinement's checkpoints (one every 10 episodes) in the two candidate means:
     // episodes 100-300 (21) and 150-300 (16).
     let (refine_episodes, dr_mid, dr_late, dr_step) = (n(300, 4), n(100, 2), n(150, 4), n(10, 2));
-    let refine_ckpts = |first: u64| -> Vec<String> {
+    let ckpts = |stage: &str, first: u64| -> Vec<String> {
         (first..=refine_episodes)
             .step_by(dr_step as usize)
-            .map(|e| p("driving-refine", &format!("driving-ep{e}.safetensors")))
+            .map(|e| p(stage, &format!("driving-ep{e}.safetensors")))
             .collect()
+    };
+    let refine_ckpts = |first: u64| ckpts("driving-refine", first);
+    // The refinement's command from `init` (the polish rounds run it too, one core each).
+    let refine_flags = |seed: u64, init: String, threads: u8| -> Vec<String> {
+        driving_trainer(
+            format!(
+                "--seed {seed} --init {init} --exploration-rate 0.03 --learning-rate 5e-5 \
+                 --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
+                 --eval-episodes 1000 --eval-every 10 --save-every-eval --eval-threads {threads} \
+                 --step-threads {threads} --episodes {refine_episodes}"
+            ),
+            shrink_driving,
+        )
+    };
+    let polish = options.driving_polish;
+    // With polish rounds, the first choice is `driving-first` and `driving` the last.
+    let first_choice = if polish > 0 {
+        "driving-first"
+    } else {
+        "driving"
+    };
+    let select = |name: &str, needs: &[&str], candidates: Vec<String>| -> anyhow::Result<Stage> {
+        stage(
+            name,
+            needs,
+            "select_driver",
+            [
+                flags(&format!("--episodes {}", n(10_000, 20))),
+                extra.all.clone(),
+                vec!["--out".into(), p(name, "driving.safetensors")],
+                candidates,
+            ]
+            .concat(),
+            out,
+        )
     };
     let mut stages = vec![
         // Driving (nothing runs beside this chain, so its greedy evaluations and its gradient
@@ -315,17 +374,7 @@ pub fn shipped_with(
             "driving-refine",
             &["driving-2"],
             "train_driving",
-            driving_trainer(
-                format!(
-                    "--seed 0 --init {} --exploration-rate 0.03 --learning-rate 5e-5 \
-                     --ic-half-widths 50,100 --horizon 4000 --per-quadrant 0 --buffer-size 100000 \
-                     --eval-episodes 1000 --eval-every 10 --save-every-eval --eval-threads 2 \
-                     --step-threads 2 --episodes {}",
-                    p("driving-2", "driving.safetensors"),
-                    refine_episodes
-                ),
-                shrink_driving,
-            ),
+            refine_flags(0, p("driving-2", "driving.safetensors"), 2),
             out,
         )?,
         stage(
@@ -350,22 +399,13 @@ pub fn shipped_with(
             .concat(),
             out,
         )?,
-        stage(
-            "driving",
+        select(
+            first_choice,
             &["driving-mid", "driving-late"],
-            "select_driver",
-            [
-                flags(&format!("--episodes {}", n(10_000, 20))),
-                extra.all.clone(),
-                vec![
-                    "--out".into(),
-                    p("driving", "driving.safetensors"),
-                    p("driving-mid", "driving.safetensors"),
-                    p("driving-late", "driving.safetensors"),
-                ],
-            ]
-            .concat(),
-            out,
+            vec![
+                p("driving-mid", "driving.safetensors"),
+                p("driving-late", "driving.safetensors"),
+            ],
         )?,
         // The 1h5t selection network, with the chosen driver (or stage 2's: `options`). The recipe's longest stage: its
         // greedy evaluations take both cores (the same results as one), so it gains on the
@@ -424,6 +464,47 @@ pub fn shipped_with(
             out,
         )?,
     ];
+    if polish > 0 {
+        // The polish rounds (`ShippedOptions::driving_polish`), after the first choice and
+        // before the stages that read `driving`.
+        let at = stages
+            .iter()
+            .position(|st| st.name == first_choice)
+            .map_or(stages.len(), |i| i + 1);
+        let mut rounds = Vec::new();
+        let mut candidates = vec![p(first_choice, "driving.safetensors")];
+        for k in 1..=u64::from(polish) {
+            let run = format!("driving-polish-{k}");
+            let mean = format!("{run}-mean");
+            rounds.push(stage(
+                &run,
+                &[first_choice],
+                "train_driving",
+                refine_flags(k - 1, p(first_choice, "driving.safetensors"), 1),
+                out,
+            )?);
+            rounds.push(stage(
+                &mean,
+                &[run.as_str()],
+                "average_networks",
+                [
+                    vec!["--out".into(), p(&mean, "driving.safetensors")],
+                    ckpts(&run, dr_mid),
+                ]
+                .concat(),
+                out,
+            )?);
+            candidates.push(p(&mean, "driving.safetensors"));
+        }
+        let means: Vec<String> = (1..=polish)
+            .map(|k| format!("driving-polish-{k}-mean"))
+            .collect();
+        let needs: Vec<&str> = std::iter::once(first_choice)
+            .chain(means.iter().map(String::as_str))
+            .collect();
+        rounds.push(select("driving", &needs, candidates)?);
+        stages.splice(at..at, rounds);
+    }
     stages.push(stage(
         "cooperative-shaped-soup",
         &["cooperative-shaped"],
@@ -1755,6 +1836,134 @@ mod tests {
             differ,
             ["selection", "cooperative-base", "cooperative-shaped"]
         );
+    }
+
+    #[test]
+    fn polish_rounds_refine_the_first_choice_and_select_among_it_and_their_means() {
+        let out = Path::new("runs/x");
+        let plan = |driving_polish| {
+            let options = ShippedOptions {
+                length: Length::Fast,
+                driving_polish,
+                ..Default::default()
+            };
+            shipped_with(out, Size::Full, &Passthrough::default(), &options)
+        };
+        let (plain, polished) = (plan(0).unwrap(), plan(2).unwrap());
+        let default = shipped_with(
+            out,
+            Size::Full,
+            &Passthrough::default(),
+            &ShippedOptions {
+                length: Length::Fast,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(commands(&plain), commands(&default));
+        let names: Vec<&str> = polished.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names[..11],
+            [
+                "driving-1",
+                "driving-2",
+                "driving-refine",
+                "driving-mid",
+                "driving-late",
+                "driving-first",
+                "driving-polish-1",
+                "driving-polish-1-mean",
+                "driving-polish-2",
+                "driving-polish-2-mean",
+                "driving",
+            ]
+        );
+        // Every other stage is the plain recipe's, the first choice renamed.
+        let first = out.join("driving-first").join("driving.safetensors");
+        let rest: Vec<&Stage> = polished
+            .iter()
+            .filter(|s| !s.name.starts_with("driving-polish-") && s.name != "driving")
+            .collect();
+        assert_eq!(rest.len(), plain.len());
+        for (a, b) in rest.iter().zip(&plain) {
+            if a.name == "driving-first" {
+                assert_eq!(b.name, "driving");
+                assert_eq!(a.needs, b.needs);
+                let w = b
+                    .command
+                    .replace("runs/x/driving/", "runs/x/driving-first/");
+                assert_eq!(a.command, w);
+            } else {
+                assert_eq!(
+                    (&a.name, &a.command, &a.needs),
+                    (&b.name, &b.command, &b.needs)
+                );
+            }
+        }
+        let last = polished.iter().find(|s| s.name == "driving").unwrap();
+        let Task::Select(sel) = &last.task else {
+            panic!("driving is not select_driver")
+        };
+        let means: Vec<PathBuf> = (1..=2)
+            .map(|k| {
+                out.join(format!("driving-polish-{k}-mean"))
+                    .join("driving.safetensors")
+            })
+            .collect();
+        assert_eq!(sel.candidates, [vec![first.clone()], means].concat());
+        assert_eq!(sel.out, out.join("driving").join("driving.safetensors"));
+        assert_eq!(
+            last.needs,
+            [
+                "driving-first",
+                "driving-polish-1-mean",
+                "driving-polish-2-mean"
+            ]
+        );
+        // Each round is the refinement's run from the first choice, its own seed, one core.
+        let driving = |st: &Stage| match &st.task {
+            Task::Driving(d) => serde_json::to_value(d).unwrap(),
+            _ => panic!("{} is not train_driving", st.name),
+        };
+        let refine = driving(
+            polished
+                .iter()
+                .find(|s| s.name == "driving-refine")
+                .unwrap(),
+        );
+        for k in 1..=2u64 {
+            let run = polished
+                .iter()
+                .find(|s| s.name == format!("driving-polish-{k}"))
+                .unwrap();
+            assert_eq!(run.needs, ["driving-first"]);
+            let mut want = refine.clone();
+            want["seed"] = (k - 1).into();
+            want["init"] = first.display().to_string().into();
+            want["eval_threads"] = 1.into();
+            want["step_threads"] = 1.into();
+            want["out"] = out.join(&run.name).display().to_string().into();
+            assert_eq!(driving(run), want, "{}", run.name);
+            let mean = polished
+                .iter()
+                .find(|s| s.name == format!("{}-mean", run.name))
+                .unwrap();
+            let Task::Average(avg) = &mean.task else {
+                panic!("{} is not an average", mean.name)
+            };
+            let ckpts: Vec<PathBuf> = (100..=300)
+                .step_by(10)
+                .map(|e| {
+                    out.join(&run.name)
+                        .join(format!("driving-ep{e}.safetensors"))
+                })
+                .collect();
+            assert_eq!(avg.inputs, ckpts);
+        }
+        // Absurd counts are refused, naming the field.
+        let e = plan(MAX_DRIVING_POLISH + 1).unwrap_err().to_string();
+        assert!(e.contains("driving_polish (--driving-polish) 65"), "{e}");
+        assert!(plan(MAX_DRIVING_POLISH).is_ok());
     }
 
     #[test]
