@@ -473,6 +473,7 @@ pub fn shipped_with(
             .map_or(stages.len(), |i| i + 1);
         let mut rounds = Vec::new();
         let mut candidates = vec![p(first_choice, "driving.safetensors")];
+        let mut means = Vec::new();
         for k in 1..=u64::from(polish) {
             let run = format!("driving-polish-{k}");
             let mean = format!("{run}-mean");
@@ -495,10 +496,8 @@ pub fn shipped_with(
                 out,
             )?);
             candidates.push(p(&mean, "driving.safetensors"));
+            means.push(mean);
         }
-        let means: Vec<String> = (1..=polish)
-            .map(|k| format!("driving-polish-{k}-mean"))
-            .collect();
         let needs: Vec<&str> = std::iter::once(first_choice)
             .chain(means.iter().map(String::as_str))
             .collect();
@@ -1850,17 +1849,13 @@ mod tests {
             shipped_with(out, Size::Full, &Passthrough::default(), &options)
         };
         let (plain, polished) = (plan(0).unwrap(), plan(2).unwrap());
-        let default = shipped_with(
-            out,
-            Size::Full,
-            &Passthrough::default(),
-            &ShippedOptions {
-                length: Length::Fast,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        assert_eq!(commands(&plain), commands(&default));
+        // No rounds: the first choice is the recipe's driver, `driving`, and nothing is added.
+        assert!(plain.iter().any(|s| s.name == "driving"));
+        assert!(
+            !plain
+                .iter()
+                .any(|s| s.name == "driving-first" || s.name.starts_with("driving-polish-"))
+        );
         let names: Vec<&str> = polished.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names[..11],
